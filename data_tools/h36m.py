@@ -1,0 +1,385 @@
+"""Reader for the Human3.6M exponential-map release: ``S{n}/{action}_{sub}.txt[.gz]``.
+
+One file is one recording: one frame per line at 50 Hz, 99 comma-separated decimals
+(see :mod:`data_tools.skeleton` for the columns). Prediction runs at 25 Hz: frame ``k``
+is file line ``2k`` (0-based), so a file of N lines gives ``ceil(N / 2)`` frames.
+
+Bad input raises :class:`~data_tools.errors.DataError` naming the file and the line.
+Parsed files are cached as ``.npy`` in a cache folder of the user's (never beside the
+data, which may be read-only): ``$SCRNN_CACHE``, else ``$XDG_CACHE_HOME/scrnn-kit``,
+else ``~/.cache/scrnn-kit``. Set ``SCRNN_CACHE=off`` to disable it.
+"""
+
+from __future__ import annotations
+
+import gzip
+import hashlib
+import io
+import os
+import re
+import warnings
+import zlib
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import DataError
+from .skeleton import FRAME_DIM
+
+# Martinez et al.'s order; tables are matched by name, never by position.
+ACTIONS = (
+    "walking", "eating", "smoking", "discussion", "directions", "greeting", "phoning",
+    "posing", "purchases", "sitting", "sittingdown", "takingphoto", "waiting",
+    "walkingdog", "walkingtogether",
+)  # fmt: skip
+SUBJECTS = (1, 5, 6, 7, 8, 9, 11)
+SUBS = (1, 2)
+CACHE_VERSION = 1
+
+
+class DuplicateRecordingWarning(UserWarning):
+    """Two recordings of different subjects are byte-identical."""
+
+
+# --- parsing one file ----------------------------------------------------------------
+
+
+def _read_bytes(path: Path) -> bytes:
+    try:
+        if path.suffix == ".gz":
+            with gzip.open(path, "rb") as f:
+                return f.read()
+        return path.read_bytes()
+    except FileNotFoundError:
+        raise DataError(f"{path}: file not found") from None
+    except (EOFError, gzip.BadGzipFile, zlib.error) as e:
+        raise DataError(f"{path}: damaged or truncated gzip file ({e})") from None
+    except OSError as e:
+        raise DataError(f"{path}: cannot read ({e})") from None
+
+
+def _locate_error(path: Path, text: bytes) -> str:
+    """Scan line by line for the first bad line: the slow path, only after a failure."""
+    lines = text.split(b"\n")
+    if lines and lines[-1] == b"":
+        lines.pop()
+    for n, line in enumerate(lines, start=1):
+        fields = line.rstrip(b"\r").split(b",")
+        if len(fields) != FRAME_DIM:
+            what = "truncated line" if n == len(lines) and not text.endswith(b"\n") else "line"
+            return f"{path}, line {n}: {what} has {len(fields)} values, expected {FRAME_DIM}"
+        for c, v in enumerate(fields):
+            try:
+                x = float(v)
+            except ValueError:
+                shown = v.decode(errors="replace")[:20]
+                return f"{path}, line {n}, value {c + 1}: not a number: {shown!r}"
+            if not np.isfinite(x):
+                return f"{path}, line {n}, value {c + 1}: {v.decode()} is not finite"
+    return f"{path}: could not be parsed"
+
+
+def parse_recording(path: str | os.PathLike, text: bytes | None = None) -> np.ndarray:
+    """Parse one recording file into a float64 array [N, 99] of 50 Hz frames."""
+    path = Path(path)
+    if text is None:
+        text = _read_bytes(path)
+    if not text.strip():
+        raise DataError(f"{path}: empty file (no frames)")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            frames = np.loadtxt(io.BytesIO(text), delimiter=",", dtype=np.float64, ndmin=2)
+    except ValueError:
+        raise DataError(_locate_error(path, text)) from None
+    if frames.shape[1] != FRAME_DIM or not np.isfinite(frames).all():
+        raise DataError(_locate_error(path, text))
+    return frames
+
+
+# --- the user's cache ----------------------------------------------------------------
+
+
+def cache_dir() -> Path | None:
+    """The parsed-data cache folder, or None when caching is off."""
+    env = os.environ.get("SCRNN_CACHE")
+    if env is not None:
+        return None if env.lower() in ("", "0", "off", "none") else Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "scrnn-kit"
+
+
+def _cache_key(path: Path) -> str:
+    st = path.stat()
+    ident = f"{CACHE_VERSION}|{path.resolve()}|{st.st_size}|{st.st_mtime_ns}"
+    return hashlib.sha1(ident.encode()).hexdigest()
+
+
+@dataclass
+class Recording:
+    """One parsed file: 50 Hz frames [N, 99] and the SHA-1 of its (decompressed) text."""
+
+    path: Path
+    frames: np.ndarray
+    digest: str
+
+
+def read_recording(path: str | os.PathLike, use_cache: bool = True) -> Recording:
+    """Read one file (``.txt`` or ``.txt.gz``), through the user's cache when possible."""
+    path = Path(path)
+    folder = cache_dir() if use_cache else None
+    if folder is not None and path.exists():
+        key = _cache_key(path)
+        npy, sha = folder / f"{key}.npy", folder / f"{key}.sha1"
+        if npy.exists() and sha.exists():
+            try:
+                return Recording(path, np.load(npy), sha.read_text().strip())
+            except (OSError, ValueError):
+                pass  # a damaged cache entry is rebuilt below
+    text = _read_bytes(path)
+    frames = parse_recording(path, text)
+    rec = Recording(path, frames, hashlib.sha1(text).hexdigest())
+    if folder is not None:
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            tmp = folder / f"{key}.{os.getpid()}.tmp.npy"
+            np.save(tmp, frames)
+            os.replace(tmp, npy)
+            sha.write_text(rec.digest)
+        except OSError:
+            pass  # a read-only or full cache only costs speed
+    return rec
+
+
+def subsample(frames_50hz: np.ndarray, rate: int = 25) -> np.ndarray:
+    """50 Hz -> ``rate`` Hz by keeping lines 0, 2, 4, ... (rate 25) or all (rate 50)."""
+    if rate == 50:
+        return frames_50hz
+    if rate == 25:
+        return frames_50hz[::2]
+    raise DataError(f"rate must be 25 or 50 (Hz), not {rate}")
+
+
+# --- the dataset ---------------------------------------------------------------------
+
+_FILE_RE = re.compile(r"^(?P<action>[a-z]+)_(?P<sub>\d+)\.txt(\.gz)?$")
+
+
+@dataclass(frozen=True, order=True)
+class RecordingId:
+    subject: int
+    action: str
+    sub: int
+
+    def __str__(self) -> str:
+        return f"S{self.subject}/{self.action}_{self.sub}"
+
+
+class H36MDataset:
+    """A folder ``ROOT/S{n}/{action}_{sub}.txt[.gz]`` of Human3.6M (or synthetic) recordings.
+
+    >>> ds = H36MDataset("data/h3.6m/dataset")          # doctest: +SKIP
+    >>> ds.load(11, "walking", 1).shape                   # 25 Hz frames  # doctest: +SKIP
+    (819, 99)
+
+    Missing recordings are not an error until one is loaded: :meth:`has` and
+    :meth:`missing` report them.
+    """
+
+    def __init__(self, root: str | os.PathLike, *, use_cache: bool = True):
+        self.root = Path(root).expanduser()
+        if not self.root.is_dir():
+            raise DataError(
+                f"data folder not found: {self.root} (expected ROOT/S1/walking_1.txt[.gz] ...; "
+                "see the README, 'Getting Human3.6M')"
+            )
+        self.use_cache = use_cache
+        self._digests: dict[RecordingId, str] = {}
+        self._warned: set[frozenset] = set()
+
+    def __repr__(self) -> str:
+        return f"H36MDataset({str(self.root)!r}, subjects={self.subjects})"
+
+    @property
+    def subjects(self) -> list[int]:
+        """Subjects with a folder ``S{n}`` under the root."""
+        found = []
+        for p in self.root.iterdir():
+            if p.is_dir() and re.fullmatch(r"S\d+", p.name):
+                found.append(int(p.name[1:]))
+        return sorted(found)
+
+    def actions(self, subject: int | None = None) -> list[str]:
+        """Actions with at least one recording (of ``subject``, or of any subject), in
+        the order of :data:`ACTIONS` (unknown names after, alphabetically)."""
+        subjects = [subject] if subject is not None else self.subjects
+        names = set()
+        for s in subjects:
+            folder = self.root / f"S{s}"
+            if folder.is_dir():
+                for p in folder.iterdir():
+                    m = _FILE_RE.match(p.name)
+                    if m:
+                        names.add(m["action"])
+        known = [a for a in ACTIONS if a in names]
+        return known + sorted(names - set(ACTIONS))
+
+    def path(self, subject: int, action: str, sub: int) -> Path | None:
+        """The file of one recording (``.txt`` preferred over ``.txt.gz``), or None."""
+        base = self.root / f"S{subject}" / f"{action}_{sub}.txt"
+        for p in (base, base.with_name(base.name + ".gz")):
+            if p.is_file():
+                return p
+        return None
+
+    def has(self, subject: int, action: str, sub: int) -> bool:
+        return self.path(subject, action, sub) is not None
+
+    def missing(self, subjects: Iterable[int], actions: Iterable[str]) -> list[RecordingId]:
+        return [
+            RecordingId(s, a, k)
+            for s in subjects
+            for a in actions
+            for k in SUBS
+            if not self.has(s, a, k)
+        ]
+
+    def read(self, subject: int, action: str, sub: int) -> Recording:
+        """Parse one recording at 50 Hz (through the cache), remembering its digest."""
+        p = self.path(subject, action, sub)
+        rid = RecordingId(subject, action, sub)
+        if p is None:
+            raise DataError(f"{self.root / f'S{subject}' / f'{action}_{sub}.txt[.gz]'}: "
+                            f"recording {rid} not found")
+        rec = read_recording(p, self.use_cache)
+        self._note_digest(rid, rec.digest)
+        return rec
+
+    def load(self, subject: int, action: str, sub: int, rate: int = 25) -> np.ndarray:
+        """Frames of one recording [N, 99] at ``rate`` Hz (25: lines 0, 2, 4, ...)."""
+        return subsample(self.read(subject, action, sub).frames, rate)
+
+    def iter_recordings(
+        self, subjects: Iterable[int], actions: Iterable[str] | None = None, rate: int = 25
+    ) -> Iterator[tuple[RecordingId, np.ndarray]]:
+        """Every present recording of ``subjects`` x ``actions`` x subs 1, 2."""
+        for s in subjects:
+            for a in actions if actions is not None else self.actions(s):
+                for k in SUBS:
+                    if self.has(s, a, k):
+                        yield RecordingId(s, a, k), self.load(s, a, k, rate)
+
+    def _note_digest(self, rid: RecordingId, digest: str) -> None:
+        self._digests[rid] = digest
+        twins = [o for o, d in self._digests.items() if d == digest and o.subject != rid.subject]
+        for other in twins:
+            pair = frozenset((rid, other))
+            if pair not in self._warned:
+                self._warned.add(pair)
+                warnings.warn(
+                    f"{self.root}: {other} and {rid} are byte-identical recordings of "
+                    "different subjects (a copy of one subject's recording under another's "
+                    "name; keep test recordings out of training)",
+                    DuplicateRecordingWarning,
+                    stacklevel=3,
+                )
+
+
+# --- `scrnn data check` --------------------------------------------------------------
+
+
+@dataclass
+class DataCheck:
+    """What a data folder holds: present, missing, unreadable and duplicated recordings."""
+
+    root: Path
+    subjects: list[int]
+    actions: list[str]
+    frames: dict[RecordingId, int] = field(default_factory=dict)  # present: 50 Hz lines
+    bad: dict[RecordingId, str] = field(default_factory=dict)  # unreadable: the error
+    missing: list[RecordingId] = field(default_factory=list)
+    duplicates: list[list[RecordingId]] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return not self.bad and not self.duplicates
+
+    def cell(self, subject: int, action: str) -> str:
+        marks = []
+        for k in SUBS:
+            rid = RecordingId(subject, action, k)
+            if rid in self.bad:
+                marks.append(f"{k}!")
+            elif rid in self.frames:
+                dup = any(rid in g for g in self.duplicates)
+                marks.append(f"{k}=" if dup else str(k))
+            else:
+                marks.append("-")
+        return " ".join(marks)
+
+    def to_markdown(self) -> str:
+        head = "| action | " + " | ".join(f"S{s}" for s in self.subjects) + " |"
+        rule = "|---" * (len(self.subjects) + 1) + "|"
+        rows = [
+            f"| {a} | " + " | ".join(self.cell(s, a) for s in self.subjects) + " |"
+            for a in self.actions
+        ]
+        n_present, n_all = len(self.frames), len(self.subjects) * len(self.actions) * len(SUBS)
+        lines = [
+            f"Data check of {self.root}",
+            "",
+            head,
+            rule,
+            *rows,
+            "",
+            "1 2: sub-sequences present; -: missing; !: unreadable; =: byte-identical to "
+            "a recording of another subject",
+            f"{n_present} of {n_all} recordings present "
+            f"({sum(self.frames.values())} frames at 50 Hz), {len(self.missing)} missing, "
+            f"{len(self.bad)} unreadable, {sum(len(g) for g in self.duplicates)} in "
+            f"{len(self.duplicates)} duplicate group(s).",
+        ]
+        for rid, msg in sorted(self.bad.items()):
+            lines.append(f"unreadable {rid}: {msg}")
+        for group in self.duplicates:
+            lines.append("byte-identical: " + ", ".join(str(r) for r in group))
+        return "\n".join(lines)
+
+
+def check_dataset(
+    root: str | os.PathLike,
+    subjects: Iterable[int] | None = None,
+    actions: Iterable[str] | None = None,
+    progress: bool = False,
+) -> DataCheck:
+    """Read every recording once; a bad file is reported, never fatal."""
+    ds = H36MDataset(root)
+    subjects = sorted(subjects) if subjects is not None else ds.subjects
+    if actions is None:
+        actions = [a for a in ACTIONS] + [a for a in ds.actions() if a not in ACTIONS]
+    actions = list(actions)
+    report = DataCheck(ds.root, subjects, actions)
+    by_digest: dict[str, list[RecordingId]] = {}
+    ids = [RecordingId(s, a, k) for s in subjects for a in actions for k in SUBS]
+    if progress:
+        from tqdm.auto import tqdm
+
+        ids = tqdm(ids, desc="checking", unit="file")
+    for rid in ids:
+        path = ds.path(rid.subject, rid.action, rid.sub)
+        if path is None:
+            report.missing.append(rid)
+            continue
+        try:
+            rec = read_recording(path, use_cache=True)
+        except DataError as e:
+            report.bad[rid] = str(e)
+            continue
+        report.frames[rid] = len(rec.frames)
+        by_digest.setdefault(rec.digest, []).append(rid)
+    report.duplicates = [
+        g for g in by_digest.values() if len(g) > 1 and len({r.subject for r in g}) > 1
+    ]
+    return report
