@@ -1,0 +1,317 @@
+"""The recurrent cells of SC-RNN: the SA-GRU (Eq. 8-11), the spatial GRU (Eq. 17-20) and
+the spatial confidence gate (Eq. 22).
+
+Both GRUs are written by hand: the paper's reset gate multiplies the state *before*
+``W_ch`` and ``z`` weights the candidate, unlike ``torch.nn.GRUCell``.
+
+Weights of the gates are stored stacked (``[z; r; c]``) so that one matmul serves all
+gates; the properties ``W_zx``, ``W_rx`` ... give the paper's individual matrices.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+
+def _uniform(shape, fan_in: int) -> nn.Parameter:
+    """PyTorch's default init, uniform in +-1/sqrt(fan_in) (reading notes, item 11)."""
+    bound = 1.0 / math.sqrt(fan_in)
+    return nn.Parameter(torch.empty(shape).uniform_(-bound, bound))
+
+
+class SAGRUCell(nn.Module):
+    """Eq. 8-11, the skeleton-attention GRU.
+
+    ``z = sigma(W_zx x + W_zh h + W_za h_a + b_z)``,
+    ``r = sigma(W_rx x + W_rh h + W_ra h_a + b_r)``,
+    ``c = tanh(W_cx x + W_ch (r * h) + b_c)`` (``+ W_ca h_a`` if ``context_in_candidate``),
+    ``h' = (1 - z) * h + z * c``.
+
+    With ``context = False`` the ``W_*a`` terms do not exist (a plain GRU of the same form:
+    the "w/o SCA" ablation and the "separate" encoder).
+    """
+
+    def __init__(self, d: int, H: int, context: bool = True, context_in_candidate: bool = False):
+        super().__init__()
+        self.d, self.H = d, H
+        self.W_x = nn.Linear(d, 3 * H)  # rows [W_zx; W_rx; W_cx], bias [b_z; b_r; b_c]
+        self.W_h = nn.Linear(H, 2 * H, bias=False)  # rows [W_zh; W_rh]
+        self.W_ch = nn.Linear(H, H, bias=False)
+        self.context = context
+        self.context_in_candidate = context and context_in_candidate
+        n_ctx = 3 if self.context_in_candidate else 2
+        self.W_a = nn.Linear(d, n_ctx * H, bias=False) if context else None  # [W_za; W_ra(; W_ca)]
+
+    # the paper's matrices, for reading and for the oracle
+    W_zx = property(lambda s: s.W_x.weight[: s.H])
+    W_rx = property(lambda s: s.W_x.weight[s.H : 2 * s.H])
+    W_cx = property(lambda s: s.W_x.weight[2 * s.H :])
+    b_z = property(lambda s: s.W_x.bias[: s.H])
+    b_r = property(lambda s: s.W_x.bias[s.H : 2 * s.H])
+    b_c = property(lambda s: s.W_x.bias[2 * s.H :])
+    W_zh = property(lambda s: s.W_h.weight[: s.H])
+    W_rh = property(lambda s: s.W_h.weight[s.H :])
+    W_za = property(lambda s: s.W_a.weight[: s.H])
+    W_ra = property(lambda s: s.W_a.weight[s.H : 2 * s.H])
+    W_ca = property(lambda s: s.W_a.weight[2 * s.H :])
+
+    def input_terms(self, x: torch.Tensor) -> torch.Tensor:
+        """``[W_zx x + b_z, W_rx x + b_r, W_cx x + b_c]`` for any frames: [..., d] -> [..., 3H].
+
+        It does not depend on the recurrence: the encoder computes it for all frames at once.
+        """
+        return self.W_x(x)
+
+    def context_terms(self, h_a: torch.Tensor) -> torch.Tensor:
+        """``[W_za h_a, W_ra h_a(, W_ca h_a)]``: [B, d] -> [B, 2H or 3H]."""
+        return self.W_a(h_a)
+
+    def step(
+        self,
+        gx: torch.Tensor,  # [B, 3H] input terms
+        h: torch.Tensor,  # [B, H] previous state
+        gh: torch.Tensor,  # [B, 2H] [W_zh h; W_rh h]
+        ga: torch.Tensor | None,  # [B, 2H | 3H] context terms, or None
+    ) -> torch.Tensor:
+        """One update, Eq. 8-11, from precomputed terms; returns ``h'`` [B, H]."""
+        H = self.H
+        zr = gx[:, : 2 * H] + gh
+        if ga is not None:
+            zr = zr + ga[:, : 2 * H]
+        z, r = torch.sigmoid(zr).chunk(2, dim=-1)
+        c_pre = gx[:, 2 * H :] + self.W_ch(r * h)
+        if ga is not None and self.context_in_candidate:
+            c_pre = c_pre + ga[:, 2 * H :]
+        c = torch.tanh(c_pre)
+        return (1 - z) * h + z * c
+
+    def forward(self, x, h, h_a=None):
+        """Eq. 8-11 in one call: ``x`` [B, d], ``h`` [B, H], ``h_a`` [B, d] or None."""
+        ga = self.context_terms(h_a) if (self.context and h_a is not None) else None
+        return self.step(self.input_terms(x), h, self.W_h(h), ga)
+
+
+class SpatialLinear(nn.Module):
+    """A linear map on a joint's ``3 x (T+1)`` matrix, for ``n_gates`` gates at once.
+
+    The reading of the spatial GRU's products ``W X`` (reading notes, item 8):
+
+    - ``"flatten"`` (default): ``X`` read as ``vec(X)`` in R^{3(T+1)} (row-major: entry
+      ``(c, j)`` at ``c (T+1) + j``) and ``W`` in R^{3(T+1) x 3(T+1)}; every column mixes
+      into every other, so the history reaches the last column;
+    - ``"left3x3"`` (literal): ``W`` in R^{3x3} multiplying from the left, column by column;
+    - ``"per_column"``: an untied 3x3 matrix for each column ``j``.
+
+    ``n_joints`` given: one map per joint (``spatial_weight_sharing = "per_joint"``).
+    Input ``X`` [..., 3, T+1] -> output [..., n_gates, 3, T+1].
+    """
+
+    def __init__(self, reading: str, n_columns: int, n_gates: int, n_joints: int | None = None):
+        super().__init__()
+        self.reading, self.T1, self.n_gates = reading, n_columns, n_gates
+        n = 3 * n_columns
+        lead = (n_joints,) if n_joints else ()
+        if reading == "flatten":
+            self.weight = _uniform((*lead, n_gates, n, n), n)  # [(K,) G, out, in]
+        elif reading == "left3x3":
+            self.weight = _uniform((*lead, n_gates, 3, 3), 3)
+        else:
+            self.weight = _uniform((*lead, n_gates, n_columns, 3, 3), 3)
+        self.per_joint = n_joints is not None
+
+    def _weight(self, joint, columns: slice | None):
+        W = self.weight if joint is None else self.weight[joint]
+        if self.reading == "per_column" and columns is not None:
+            W = W[..., columns, :, :]
+        return W
+
+    def forward(
+        self, X: torch.Tensor, joint: int | None = None, columns: slice | None = None
+    ) -> torch.Tensor:
+        """Apply to ``X`` [B, 3, T+1] (one joint, ``joint`` its id when per-joint) or to
+        ``X`` [B, K, 3, T+1] (all joints; per-joint maps pair joint ``k`` with map ``k``).
+
+        ``columns`` restricts a column-wise reading to those columns of ``X`` (fast path).
+        """
+        W = self._weight(joint, columns)
+        all_joints = X.dim() == 4
+        if self.reading == "flatten":
+            flat = X.flatten(-2)  # [..., n]
+            if self.per_joint and all_joints:
+                out = torch.einsum("bkm,kgnm->bkgn", flat, W)
+            else:
+                G, n = W.shape[-3], W.shape[-2]
+                out = (flat @ W.reshape(G * n, -1).T).unflatten(-1, (G, n))
+            return out.unflatten(-1, (3, X.shape[-1]))
+        stacked = self.per_joint and all_joints  # W [K, ...] paired with X [B, K, ...]
+        if self.reading == "left3x3":
+            eq = "kgac,nkcj->nkgaj" if stacked else "gac,...cj->...gaj"
+        else:
+            eq = "kgjac,nkcj->nkgaj" if stacked else "gjac,...cj->...gaj"
+        return torch.einsum(eq, W, X)
+
+    def last_column(self, p: torch.Tensor, joint: int | None = None) -> torch.Tensor:
+        """The map applied to a matrix that is zero except for its last column ``p``.
+
+        ``p`` [B, K, 3] -> [B, K, n_gates, 3, T+1]; used to add the current pose's
+        contribution to terms precomputed on the observed columns.
+        """
+        W = self._weight(joint, None)
+        T1 = self.T1
+        if self.reading == "flatten":
+            last = torch.arange(3, device=p.device) * T1 + (T1 - 1)  # inputs of column T+1
+            W_last = W[..., last]  # [(K,) G, n, 3]
+            if self.per_joint:
+                out = torch.einsum("bkc,kgnc->bkgn", p, W_last)
+            else:
+                out = torch.einsum("bkc,gnc->bkgn", p, W_last)
+            return out.unflatten(-1, (3, T1))
+        if self.reading == "left3x3":
+            eq = "bkc,kgac->bkga" if self.per_joint else "bkc,gac->bkga"
+            col = torch.einsum(eq, p, W)
+        else:
+            eq = "bkc,kgac->bkga" if self.per_joint else "bkc,gac->bkga"
+            col = torch.einsum(eq, p, W[..., -1, :, :])
+        out = p.new_zeros(*col.shape, T1)
+        out[..., -1] = col
+        return out
+
+
+class SpatialGRU(nn.Module):
+    """Eq. 17-20: a GRU whose steps walk the joints in a fixed order ``Omega`` (Fig. 4).
+
+    At walk step ``s`` visiting joint ``k = Omega_s``:
+    ``Z_s = sigma(W_zm M_k + W_zq Q_{s-1} + W_zo O_k + B_z)``,
+    ``R_s = sigma(W_rm M_k + W_rq Q_{s-1} + W_ro O_k + B_r)``,
+    ``C_s = tanh(W_cm M_k + W_cq (R_s * Q_{s-1}) + B_c)`` (``+ W_co O_k`` if
+    ``context_in_candidate``), ``Q_s = (1 - Z_s) * Q_{s-1} + Z_s * C_s``;
+    all of ``M``, ``O``, ``Q`` are 3 x (T+1) matrices.
+
+    ``M`` and ``O`` do not depend on ``Q``: their terms are computed for all joints at
+    once before the walk (:meth:`input_terms`), which leaves two small matmuls per step.
+    """
+
+    def __init__(
+        self,
+        n_columns: int,  # T + 1
+        n_joints: int,
+        reading: str = "flatten",
+        bias: str = "matrix",
+        sharing: str = "shared",
+        context: bool = True,
+        context_in_candidate: bool = False,
+    ):
+        super().__init__()
+        per_joint = n_joints if sharing == "per_joint" else None
+        self.reading, self.T1 = reading, n_columns
+        self.context = context
+        self.context_in_candidate = context and context_in_candidate
+        self.W_m = SpatialLinear(reading, n_columns, 3, per_joint)  # [W_zm; W_rm; W_cm]
+        self.W_q = SpatialLinear(reading, n_columns, 2, per_joint)  # [W_zq; W_rq]
+        self.W_cq = SpatialLinear(reading, n_columns, 1, per_joint)
+        n_ctx = 3 if self.context_in_candidate else 2
+        self.W_o = SpatialLinear(reading, n_columns, n_ctx, per_joint) if context else None
+        # B_z, B_r, B_c: a 3 x (T+1) matrix each ("matrix"), or a 3-vector over columns
+        self.B = nn.Parameter(torch.zeros(3, 3, n_columns if bias == "matrix" else 1))
+        self.per_joint = per_joint is not None
+
+    @property
+    def column_wise(self) -> bool:
+        """True when every operation acts column by column ("left3x3", "per_column")."""
+        return self.reading != "flatten"
+
+    def bias(self, columns: slice | None = None) -> torch.Tensor:
+        """[B_z; B_r; B_c] as [3, 3, T+1] (or the selected columns)."""
+        B = self.B.expand(3, 3, self.T1)
+        return B if columns is None else B[..., columns]
+
+    def input_terms(
+        self,
+        m_terms: torch.Tensor,  # [B, K, 3, 3, T1]  W_m M for every joint
+        O: torch.Tensor | None,  # [B, K, 3, T1]  co-attention context, or None
+        columns: slice | None = None,
+    ) -> torch.Tensor:
+        """Everything but the ``Q`` terms, per joint and gate: [B, K, 3 gates, 3, T1]."""
+        pre = m_terms + self.bias(columns)
+        if O is not None and self.context:
+            o = self.W_o(O, columns=columns)  # [B, K, 2|3, 3, T1]
+            if self.context_in_candidate:
+                pre = pre + o
+            else:
+                pre = torch.cat([pre[:, :, :2] + o, pre[:, :, 2:]], dim=2)
+        return pre
+
+    def step(
+        self, pre_k: torch.Tensor, Q: torch.Tensor, joint: int, columns: slice | None = None
+    ) -> torch.Tensor:
+        """One walk step, Eq. 17-20: ``pre_k`` [B, 3, 3, T1], ``Q`` [B, 3, T1] -> new ``Q``."""
+        j = joint if self.per_joint else None
+        zr = torch.sigmoid(pre_k[:, :2] + self.W_q(Q, j, columns))  # [B, 2, 3, T1]
+        Z, R = zr[:, 0], zr[:, 1]
+        C = torch.tanh(pre_k[:, 2] + self.W_cq(R * Q, j, columns)[:, 0])
+        return (1 - Z) * Q + Z * C
+
+    def walk(
+        self,
+        pre: torch.Tensor,  # [B, K, 3, 3, T1]
+        order: tuple[int, ...],
+        Q0: torch.Tensor,  # [B, 3, T1]
+        columns: slice | None = None,
+    ) -> torch.Tensor:
+        """Run the walk; returns the state after every step: [S, B, 3, T1]."""
+        pre_joint = pre.unbind(1)  # one view per joint: cheaper backward than pre[:, k]
+        states = []
+        Q = Q0
+        for k in order:
+            Q = self.step(pre_joint[k], Q, k, columns)
+            states.append(Q)
+        return torch.stack(states)
+
+
+def visit_readout_index(order: tuple[int, ...], n_joints: int, how: str) -> list[list[int]]:
+    """For each joint, the walk steps whose states Eq. 21 reads (item 8, revisit_readout).
+
+    ``"last"``: the step of its last visit; ``"first"``: its first; ``"mean"``: all of them
+    (averaged by the caller). A joint the order never visits is an error.
+    """
+    visits = [[s for s, k in enumerate(order) if k == j] for j in range(n_joints)]
+    for j, v in enumerate(visits):
+        if not v:
+            raise ValueError(f"joint order never visits joint {j + 1}")
+    if how == "last":
+        return [v[-1:] for v in visits]
+    if how == "first":
+        return [v[:1] for v in visits]
+    return visits
+
+
+class SpatialConfidenceGate(nn.Module):
+    """Eq. 22: ``gamma = chi(f_h - f_m)``, ``chi(theta) = exp(-rho theta^2)``,
+    ``f_h = tanh(W_fh h^joint + b_h)``, ``f_m = tanh(W_fm m^joint + b_m)``.
+
+    ``gamma`` lies in ``(exp(-4 rho), 1]``: it can only damp the joint branch where it
+    disagrees with the state's own pose ``m^joint``.
+    """
+
+    def __init__(self, d: int, rho: float = 1.0, learnable: bool = False):
+        super().__init__()
+        self.W_fh = nn.Linear(d, d)  # bias b_h
+        self.W_fm = nn.Linear(d, d)  # bias b_m
+        log_rho = torch.tensor(math.log(rho))
+        if learnable:
+            self.log_rho = nn.Parameter(log_rho)  # rho = exp(log_rho) stays positive
+        else:
+            self.register_buffer("log_rho", log_rho)
+
+    @property
+    def rho(self) -> torch.Tensor:
+        return self.log_rho.exp()
+
+    def forward(self, h_joint: torch.Tensor, m_joint: torch.Tensor) -> torch.Tensor:
+        """``gamma`` [B, d] from ``h^joint`` [B, d] and ``m^joint`` [B, d]."""
+        f_h = torch.tanh(self.W_fh(h_joint))
+        f_m = torch.tanh(self.W_fm(m_joint))
+        return torch.exp(-self.rho * (f_h - f_m) ** 2)

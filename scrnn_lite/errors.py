@@ -1,0 +1,7 @@
+"""The one exception type of scrnn_lite: errors a user can cause (an unknown config key or
+value, a checkpoint from another config or version, a bad flag). Messages name the key,
+file or flag; the CLI prints them without a traceback."""
+
+
+class ConfigError(Exception):
+    """A bad configuration, checkpoint or command-line value."""
