@@ -292,7 +292,8 @@ class SCRNN(nn.Module):
         return poses, (record.finish() if record is not None else None)
 
     def _G(self, F_joints, alpha_skel, p_joints):
-        """``G_l = [F_a(l*, 1:T), p(l*)]`` [B, K, 3, T1] (Eq. 15), ``F_a(:, j) = alpha^e_j F(:, j)``."""
+        """``G_l = [F_a(l*, 1:T), p(l*)]`` [B, K, 3, T1] (Eq. 15), with
+        ``F_a(:, j) = alpha^e_j F(:, j)`` (Eq. 7)."""
         if self.last_column_only:
             return p_joints[..., None]  # only the last column reaches the output
         F_a = F_joints if alpha_skel is None else F_joints * alpha_skel[:, None, None, :]
