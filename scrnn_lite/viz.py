@@ -1,0 +1,622 @@
+"""Pictures of motion, attention and training: skeletons, Fig. 5-style clips, heatmaps, curves.
+
+Every function takes numpy arrays (raw 99-d expmap frames in the Human3.6M format, or
+the attention / gate arrays of one sample) and returns a matplotlib ``Axes`` or
+``Figure`` for a notebook to show, or what it wrote. matplotlib is imported inside the
+functions, so importing this module stays cheap and leaves the backend alone.
+
+Coordinates. Skeletons are drawn through :func:`data_tools.kinematics.forward_kinematics`
+with the root at the origin (identity orientation, no translation: the MPJPE choice of
+the protocol), so the body always faces the same way and frames do not drift. The
+H3.6M skeleton has y up, faces +z, and its left side is +x. Plotted as
+``(x, -z, y)``: y becomes the vertical axis, and flipping the depth keeps the frame
+right-handed, so the figure is not mirrored (left limbs stay on the body's left).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+
+from data_tools.errors import DataError
+from data_tools.kinematics import forward_kinematics
+from data_tools.protocol import FRAME_MS, HORIZONS_MS
+from data_tools.skeleton import FRAME_DIM, JOINT_NAMES_32, PARENTS_32, joint_layout
+
+RADIUS_MM = 1000.0  # fixed half-width of the 3D box: frames do not jump
+OBSERVED_COLOR = "#1f4e9c"  # observed frames and ground truth (blue)
+PREDICTED_COLOR = "#c0392b"  # predictions (red)
+TRUTH_OVERLAY_ALPHA = 0.25  # faint ground truth behind a prediction
+VIEW = {"elev": 12.0, "azim": -70.0}  # camera in front of the body, slightly to its left
+
+# Bones of the 32-joint tree: (parent, child) for every non-root joint, 31 in all.
+BONES_32 = tuple((p, j) for j, p in enumerate(PARENTS_32) if p >= 0)
+
+
+def _side(j: int) -> str:
+    """'left', 'right' or 'centre' of joint ``j``: its own name, else its nearest named ancestor's.
+
+    End sites are named "Site" and take their parent's side.
+    """
+    while j >= 0:
+        name = JOINT_NAMES_32[j]
+        if name.startswith(("Left", "L_")):
+            return "left"
+        if name.startswith(("Right", "R_")):
+            return "right"
+        if name != "Site":
+            return "centre"
+        j = PARENTS_32[j]
+    return "centre"
+
+
+# A bone takes the side of its child: the clavicle 12 -> 16 (LeftShoulder) is left.
+BONE_SIDES_32 = tuple(_side(child) for _, child in BONES_32)
+
+
+# --- helpers -------------------------------------------------------------------------
+
+
+def _plt():
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _frames(x, name: str, ndim: int) -> np.ndarray:
+    """``x`` as float64 of ``ndim`` dims ending in 99, or a DataError naming ``name``."""
+    a = np.asarray(x, dtype=np.float64)
+    if a.ndim != ndim or a.shape[-1] != FRAME_DIM:
+        want = "[99]" if ndim == 1 else "[T, 99]"
+        raise DataError(f"{name}: expected raw expmap frames of shape {want}, got {a.shape}")
+    return a
+
+
+def _matrix(x, name: str) -> np.ndarray:
+    a = np.asarray(x, dtype=np.float64)
+    if a.ndim != 2:
+        raise DataError(f"{name}: expected a 2-d array, got shape {a.shape}")
+    return a
+
+
+def _plot_xyz(positions: np.ndarray) -> np.ndarray:
+    """H3.6M positions [..., 32, 3] (y up) -> plot coordinates (x, -z, y) [..., 32, 3]."""
+    return np.stack([positions[..., 0], -positions[..., 2], positions[..., 1]], -1)
+
+
+def _shades(color) -> dict[str, tuple[float, float, float]]:
+    """Three shades of ``color``: the colour itself for the trunk, lighter for the left
+    limbs, darker for the right limbs."""
+    from matplotlib.colors import to_rgb
+
+    c = np.array(to_rgb(color))
+    return {
+        "centre": tuple(c),
+        "left": tuple(c + 0.5 * (1.0 - c)),  # halfway to white
+        "right": tuple(0.6 * c),  # 40% towards black
+    }
+
+
+def _bone_colors(color) -> list[tuple[float, float, float]]:
+    shade = _shades(color)
+    return [shade[s] for s in BONE_SIDES_32]
+
+
+def _setup_3d(ax, radius: float, axis_labels: bool = True) -> None:
+    """Fixed cube around the root, equal aspect, camera in front."""
+    ax.set_xlim(-radius, radius)
+    ax.set_ylim(-radius, radius)
+    ax.set_zlim(-radius, radius)
+    ax.view_init(**VIEW)
+    if axis_labels:
+        ax.set_box_aspect((1.0, 1.0, 1.0))
+        ax.set_xlabel("x (mm)")
+        ax.set_ylabel("-z (mm)")
+        ax.set_zlabel("y, up (mm)")
+    else:
+        # without panes and ticks the cube can fill more of the panel
+        ax.set_box_aspect((1.0, 1.0, 1.0), zoom=1.4)
+        ax.set_axis_off()
+
+
+def _new_3d_axes(figsize=(4.0, 4.0)):
+    plt = _plt()
+    fig = plt.figure(figsize=figsize)
+    return fig.add_subplot(projection="3d")
+
+
+def _draw_bones(ax, xyz: np.ndarray, color, alpha: float = 1.0, lw: float = 2.0, label=None):
+    """Draw the 31 bones of plot coordinates ``xyz`` [32, 3]; returns the Line3D list."""
+    lines = []
+    for b, ((p, j), c) in enumerate(zip(BONES_32, _bone_colors(color))):
+        seg = xyz[[p, j]]  # [2, 3] parent -> child
+        (line,) = ax.plot(
+            seg[:, 0], seg[:, 1], seg[:, 2], color=c, alpha=alpha, lw=lw,
+            solid_capstyle="round", label=label if b == 0 else None,
+        )  # fmt: skip
+        lines.append(line)
+    return lines
+
+
+# --- skeletons -----------------------------------------------------------------------
+
+
+def plot_pose(
+    ax,
+    frame99,
+    color=OBSERVED_COLOR,
+    label: str | None = None,
+    *,
+    alpha: float = 1.0,
+    lw: float = 2.0,
+    radius: float = RADIUS_MM,
+    axis_labels: bool = True,
+):
+    """One skeleton in 3D from a raw 99-d frame: the 31 bones of the 32-joint H3.6M tree.
+
+    How to read it: the hips sit at the origin and the body faces the camera; the
+    vertical axis is the skeleton's y (up). Bones of the trunk have ``color``, the left
+    limbs a lighter shade of it, the right limbs a darker one. The box is a fixed
+    +-``radius`` mm cube with equal aspect, so two frames drawn with the same settings
+    are directly comparable (nothing rescales).
+
+    ``ax`` is an mplot3d axes (``fig.add_subplot(projection="3d")``); ``None`` makes a
+    new figure. ``label`` goes on the first bone only, so a legend has one entry per
+    skeleton. Returns the axes; the bones are its ``lines``, one Line3D per joint
+    ``j >= 1`` (parent ``PARENTS_32[j]`` -> ``j``).
+    """
+    frame = _frames(frame99, "frame99", 1)
+    if ax is None:
+        ax = _new_3d_axes()
+    xyz = _plot_xyz(forward_kinematics(frame))  # [32, 3]
+    _draw_bones(ax, xyz, color, alpha=alpha, lw=lw, label=label)
+    _setup_3d(ax, radius, axis_labels)
+    return ax
+
+
+def plot_sequence_strip(
+    frames99,
+    every: int = 5,
+    title: str | None = None,
+    *,
+    color=OBSERVED_COLOR,
+    fps: float = 1000.0 / FRAME_MS,
+    radius: float = RADIUS_MM,
+    panel_size: float = 1.6,
+):
+    """A row of skeletons over time: frames 0, every, 2*every, ... of ``frames99`` [T, 99].
+
+    How to read it: time runs left to right; each panel is titled with its frame index
+    and time (``fps``, 25 Hz for the data). All panels share the fixed cube and camera
+    of :func:`plot_pose`, so what moves between panels is the body, not the view. The
+    root is pinned at the origin: walking shows as limbs swinging in place.
+
+    Returns the Figure (one 3D axes per drawn frame).
+    """
+    frames = _frames(frames99, "frames99", 2)
+    if every < 1:
+        raise DataError(f"every: expected a step of at least 1 frame, got {every}")
+    picked = range(0, len(frames), every)
+    plt = _plt()
+    fig = plt.figure(figsize=(panel_size * len(picked), panel_size * 1.25 + 0.3))
+    for n, t in enumerate(picked):
+        ax = fig.add_subplot(1, len(picked), n + 1, projection="3d")
+        plot_pose(ax, frames[t], color=color, radius=radius, axis_labels=False, lw=1.5)
+        ax.set_title(f"{t}\n{t / fps:.2f} s", fontsize=8)
+    if title:
+        fig.suptitle(title)
+    fig.subplots_adjust(left=0.0, right=1.0, bottom=0.0, top=0.85, wspace=0.0)
+    return fig
+
+
+# --- Fig. 5: observed, then ground truth and predictions -----------------------------
+
+
+def _timeline(n_total: int, every: int, max_frames: int | None) -> np.ndarray:
+    """Indices into the observed + future timeline: every ``every``-th frame, the step
+    widened (never narrowed) until at most ``max_frames`` remain."""
+    if every < 1:
+        raise DataError(f"every: expected a step of at least 1 frame, got {every}")
+    step = every
+    if max_frames is not None:
+        if max_frames < 1:
+            raise DataError(f"max_frames: expected at least 1, got {max_frames}")
+        step = max(step, math.ceil(n_total / max_frames))
+    return np.arange(0, n_total, step)
+
+
+def _animation_format(path, fmt: str | None) -> str:
+    if fmt is None:
+        if path is None:
+            return "html"
+        suffix = os.path.splitext(os.fspath(path))[1].lower()
+        return "html" if suffix in (".html", ".htm") else "gif"
+    if fmt not in ("gif", "html"):
+        raise DataError(f"fmt: expected 'gif' or 'html', got {fmt!r}")
+    return fmt
+
+
+# For a clip, a skeleton is three polylines (trunk, left, right) rather than 31 lines:
+# the bones of one side, each followed by a NaN point that breaks the line. Drawing cost
+# grows with the number of artists, so this is ~10x cheaper per frame. Rows of
+# (parent, child, 32), 32 being the NaN row appended to the positions.
+_SIDE_PATHS_32 = {
+    side: np.array([(p, j, 32) for (p, j), s in zip(BONES_32, BONE_SIDES_32) if s == side])
+    for side in ("centre", "left", "right")
+}
+
+
+class _ClipSkeleton:
+    """One skeleton of a clip: three Line3D (trunk, left, right), moved and recoloured."""
+
+    def __init__(self, ax, color, alpha: float = 1.0, lw: float = 2.0):
+        self.lines = {
+            side: ax.plot([], [], [], alpha=alpha, lw=lw, solid_capstyle="round")[0]
+            for side in _SIDE_PATHS_32
+        }
+        self.recolor(color)
+
+    def recolor(self, color) -> None:
+        shade = _shades(color)
+        for side, line in self.lines.items():
+            line.set_color(shade[side])
+
+    def set_pose(self, xyz: np.ndarray) -> None:
+        padded = np.concatenate([xyz, np.full((1, 3), np.nan)])  # [33, 3]
+        for side, line in self.lines.items():
+            path = padded[_SIDE_PATHS_32[side].ravel()]  # [3 * bones, 3]
+            line.set_data_3d(path[:, 0], path[:, 1], path[:, 2])
+
+    def set_visible(self, visible: bool) -> None:
+        for line in self.lines.values():
+            line.set_visible(visible)
+
+
+def animate_prediction(
+    observed,
+    ground_truth,
+    predicted,
+    path=None,
+    fmt: str | None = None,
+    fps: float = 1000.0 / FRAME_MS,
+    titles: tuple[str, str] = ("observed / ground truth", "prediction"),
+    *,
+    every: int = 1,
+    max_frames: int | None = None,
+    overlay_truth: bool = True,
+    radius: float = RADIUS_MM,
+    panel_size: float = 3.0,
+    dpi: int = 72,
+):
+    """The paper's Fig. 5 as a clip: observed motion, then ground truth beside predictions.
+
+    ``observed`` [T, 99], ``ground_truth`` [T', 99] and ``predicted`` [T', 99] (or a
+    dict name -> [T', 99] for several models side by side, e.g. zero-velocity, Res-GRU,
+    SC-RNN) are raw expmap frames.
+
+    How to read it: the left panel plays the observed frames and then the ground truth,
+    all in blue. Each other panel plays the same observed frames in blue, then switches to
+    its model's prediction in red at the first future frame; with ``overlay_truth`` the
+    ground truth stays behind it, faint, so the gap between the two is the error. The
+    caption counts time from the last observed frame (negative or zero: observed,
+    positive: future). Left limbs are the lighter shade, as in :func:`plot_pose`;
+    the root is pinned at the origin.
+
+    ``fps`` is the motion's frame rate (25 Hz for the data) and the clip plays in real
+    time: with a step of k frames (``every``, widened as needed so that at most
+    ``max_frames`` frames are drawn) each drawn frame lasts k / fps seconds.
+
+    Output: ``fmt`` "gif" (``matplotlib.animation.PillowWriter``) or "html" (the
+    ``HTMLWriter`` that ``Animation.to_jshtml`` uses: a self-contained page with play
+    controls); by default taken from the suffix of ``path``, "html" without one. With
+    ``path`` the file is written and its path returned; without, the HTML string (for
+    ``IPython.display.HTML``) or the GIF bytes (for ``IPython.display.Image``).
+    """
+    from matplotlib.animation import HTMLWriter, PillowWriter
+
+    obs = _frames(observed, "observed", 2)
+    truth = _frames(ground_truth, "ground_truth", 2)
+    if isinstance(predicted, Mapping):
+        models = {str(k): _frames(v, f"predicted[{k!r}]", 2) for k, v in predicted.items()}
+        if not models:
+            raise DataError("predicted: the dict of models is empty")
+    else:
+        models = {titles[1]: _frames(predicted, "predicted", 2)}
+    for name, pred in models.items():
+        if len(pred) != len(truth):
+            raise DataError(
+                f"predicted {name!r}: {len(pred)} frames, ground_truth has {len(truth)}; "
+                "they are drawn side by side frame by frame"
+            )
+    fmt = _animation_format(path, fmt)
+    n_obs = len(obs)
+    picked = _timeline(n_obs + len(truth), every, max_frames)
+    step = int(picked[1] - picked[0]) if len(picked) > 1 else every
+    # Drawn frames per second, real time. PillowWriter truncates 1000 / fps to whole ms
+    # (25 / 3 fps would give 119 ms); a hair below the rate lands on the rounded duration.
+    frame_ms = round(1000.0 * step / fps)
+    clip_fps = float(np.nextafter(1000.0 / frame_ms, 0.0))
+
+    # Every pose of the clip in plot coordinates, computed once: [T, 32, 3] each.
+    obs_xyz = _plot_xyz(forward_kinematics(obs))
+    truth_xyz = _plot_xyz(forward_kinematics(truth))
+    model_xyz = [_plot_xyz(forward_kinematics(p)) for p in models.values()]
+
+    plt = _plt()
+    n_panels = 1 + len(models)
+    fig = plt.figure(figsize=(panel_size * n_panels, panel_size + 0.4), dpi=dpi)
+    fig.subplots_adjust(left=0.0, right=1.0, bottom=0.08, top=0.92, wspace=0.0)
+    axes = [fig.add_subplot(1, n_panels, i + 1, projection="3d") for i in range(n_panels)]
+    for i, (ax, name) in enumerate(zip(axes, [titles[0], *models])):
+        _setup_3d(ax, radius, axis_labels=False)
+        # fig.text, not ax.set_title: placing a 3D title costs a tight bbox every frame
+        fig.text((i + 0.5) / n_panels, 0.95, name, ha="center", va="top", fontsize=10)
+    truth_skel = _ClipSkeleton(axes[0], OBSERVED_COLOR)
+    ghosts = [
+        _ClipSkeleton(ax, OBSERVED_COLOR, alpha=TRUTH_OVERLAY_ALPHA, lw=1.5)
+        for ax in (axes[1:] if overlay_truth else [])
+    ]
+    model_skels = [_ClipSkeleton(ax, OBSERVED_COLOR) for ax in axes[1:]]
+    caption = fig.text(0.5, 0.02, "", ha="center", fontsize=10)
+
+    def show(t: int) -> None:
+        if t < n_obs:
+            truth_skel.set_pose(obs_xyz[t])
+            for skel in model_skels:
+                skel.set_pose(obs_xyz[t])
+                skel.recolor(OBSERVED_COLOR)
+            for ghost in ghosts:
+                ghost.set_visible(False)
+            caption.set_text(f"observed   t = {(t - n_obs + 1) / fps:+.2f} s")
+        else:
+            f = t - n_obs  # future frame
+            truth_skel.set_pose(truth_xyz[f])
+            for skel, xyz in zip(model_skels, model_xyz):
+                skel.set_pose(xyz[f])
+                skel.recolor(PREDICTED_COLOR)
+            for ghost in ghosts:
+                ghost.set_pose(truth_xyz[f])
+                ghost.set_visible(True)
+            caption.set_text(f"future   t = {(f + 1) / fps:+.2f} s")
+
+    if fmt == "gif":
+        writer = PillowWriter(fps=clip_fps)
+        suffix = ".gif"
+    else:
+        writer = HTMLWriter(fps=clip_fps, embed_frames=True, default_mode="loop")
+        suffix = ".html"
+    # The writers' own loop (Animation.save) draws every frame twice; one grab suffices.
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            out = os.fspath(path) if path is not None else os.path.join(tmp, "clip" + suffix)
+            with writer.saving(fig, out, dpi):
+                for t in picked:
+                    show(int(t))
+                    writer.grab_frame()
+            if path is not None:
+                return out
+            if fmt == "gif":
+                with open(out, "rb") as f:
+                    return f.read()
+            with open(out, encoding="utf-8") as f:
+                return f.read()
+    finally:
+        # The clip is the output; a still of its last frame in the notebook is noise.
+        plt.close(fig)
+
+
+# --- attention and gate heatmaps -----------------------------------------------------
+
+
+def _new_axes(figsize=(5.0, 4.0)):
+    return _plt().subplots(figsize=figsize)[1]
+
+
+def _paper17_labels(k: int) -> list[str]:
+    """Tick labels "1 Hips", ... for the paper's 17 joints (1-based, as in Fig. 4)."""
+    names = joint_layout("paper17").names
+    if k == len(names):
+        return [f"{i + 1} {n}" for i, n in enumerate(names)]
+    return [str(i + 1) for i in range(k)]
+
+
+def plot_skeleton_attention(alpha_skel, ax=None, *, colorbar: bool = True):
+    """Skeleton-attention weights ``alpha^e`` (Eq. 6) of one sample: [T', T] heatmap.
+
+    Row t' is decoding step t' (1-based, top to bottom), column j is observed frame j
+    (1 = oldest, T = the last one before the prediction). Each row sums to 1: it is
+    how the decoder spreads its attention over the history at that step. A bright
+    right-hand edge means "look at the latest frames"; vertical stripes mean the same
+    frames are used at every step; a flat row (all 1/T) is the "w/o skeleton attention"
+    limit. A single step [T] is drawn as one row. Returns the axes; the image is
+    ``ax.images[0]`` with the array as given.
+    """
+    a = np.asarray(alpha_skel, dtype=np.float64)
+    if a.ndim == 1:
+        a = a[None]
+    a = _matrix(a, "alpha_skel")  # [T', T]
+    ax = ax if ax is not None else _new_axes()
+    n_dec, n_obs = a.shape
+    # extent puts integer ticks on the paper's 1-based indices j = 1..T, t' = 1..T'
+    im = ax.imshow(
+        a, aspect="auto", interpolation="nearest", cmap="viridis", vmin=0.0,
+        extent=(0.5, n_obs + 0.5, n_dec + 0.5, 0.5),
+    )  # fmt: skip
+    ax.set_xlabel("observed frame j (1 = oldest, T = latest)")
+    ax.set_ylabel("decoding step t'")
+    ax.set_title(r"skeleton attention $\alpha^e_j$ (Eq. 6)")
+    if colorbar:
+        ax.figure.colorbar(im, ax=ax, label="weight")
+    return ax
+
+
+def plot_joint_attention(alpha_joint, joint_names=None, ax=None, *, colorbar: bool = True):
+    """Joint-attention weights ``alpha_kl`` (Eq. 14) of one sample: K x K heatmap.
+
+    Row k is the query joint, column l the joint it attends to; each row sums to 1 over
+    l != k. The diagonal is not a weight (a joint never attends to itself, Eq. 14
+    ranges over l != k) and is masked, drawn grey. A bright column is a joint that
+    every other joint consults; a flat row (all 1/(K-1)) is the "w/o joint attention"
+    limit. Tick labels: ``joint_names``, else the paper's 17 joints "1 Hips" ... when
+    K = 17, else 1..K. Returns the axes; ``ax.images[0].get_array()`` is the input as a
+    masked array with the diagonal masked.
+    """
+    a = _matrix(alpha_joint, "alpha_joint")  # [K, K]
+    k = a.shape[0]
+    if a.shape != (k, k):
+        raise DataError(f"alpha_joint: expected a square [K, K] array, got {a.shape}")
+    names = list(joint_names) if joint_names is not None else _paper17_labels(k)
+    if len(names) != k:
+        raise DataError(f"joint_names: {len(names)} names for K = {k} joints")
+    ax = ax if ax is not None else _new_axes((6.0, 5.0))
+    from matplotlib import colormaps
+
+    cmap = colormaps["viridis"].with_extremes(bad="0.85")
+    masked = np.ma.masked_array(a, mask=np.eye(k, dtype=bool))
+    im = ax.imshow(masked, cmap=cmap, interpolation="nearest", vmin=0.0)
+    ax.set_xticks(range(k), names, rotation=90, fontsize=7)
+    ax.set_yticks(range(k), names, fontsize=7)
+    ax.set_xlabel("key joint l")
+    ax.set_ylabel("query joint k")
+    ax.set_title(r"joint attention $\alpha_{kl}$ (Eq. 14)")
+    if colorbar:
+        ax.figure.colorbar(im, ax=ax, label="weight")
+    return ax
+
+
+def plot_gamma(gamma, ax=None, joint_names=None, *, colorbar: bool = True):
+    """Spatial confidence gate ``gamma`` (Eq. 22) of one sample: [T', d] heatmap.
+
+    Row t' is the decoding step, column the output dimension (d = 3K: three expmap
+    values per joint, joint by joint; thin white lines separate the joints). gamma is
+    in (0, 1]: 1 (bright) lets the joint branch through in full in Eq. 21, dark values
+    damp it, leaving the prediction to the temporal branch. Columns are labelled at
+    each joint's middle value with ``joint_names`` (the paper's 17 by default when
+    d = 51). Returns the axes; ``ax.images[0]`` holds the array as given.
+    """
+    g = _matrix(gamma, "gamma")  # [T', d]
+    ax = ax if ax is not None else _new_axes((7.0, 3.5))
+    n_dec, d = g.shape
+    im = ax.imshow(
+        g, aspect="auto", interpolation="nearest", cmap="magma", vmin=0.0, vmax=1.0,
+        extent=(-0.5, d - 0.5, n_dec + 0.5, 0.5),
+    )  # fmt: skip
+    if d % 3 == 0:
+        k = d // 3
+        names = list(joint_names) if joint_names is not None else _paper17_labels(k)
+        if len(names) != k:
+            raise DataError(f"joint_names: {len(names)} names for d = {d} = 3 x {k}")
+        for b in range(1, k):
+            ax.axvline(3 * b - 0.5, color="white", lw=0.5)
+        ax.set_xticks([3 * i + 1 for i in range(k)], names, rotation=90, fontsize=7)
+        ax.set_xlabel("output dimension (joint)")
+    else:
+        ax.set_xlabel("output dimension")
+    ax.set_ylabel("decoding step t'")
+    ax.set_title(r"spatial confidence gate $\gamma_{t'}$ (Eq. 22)")
+    if colorbar:
+        ax.figure.colorbar(im, ax=ax, label="gamma")
+    return ax
+
+
+# --- curves --------------------------------------------------------------------------
+
+
+def _points(rows: Sequence[Mapping], key: str) -> tuple[np.ndarray, np.ndarray]:
+    """(step, value) of the rows that carry ``key`` with a finite value."""
+    pts = []
+    for i, row in enumerate(rows):
+        v = row.get(key)
+        if v is None:
+            continue
+        if "step" not in row:
+            raise DataError(f"log row {i}: has {key!r} but no 'step'")
+        if np.isfinite(float(v)):
+            pts.append((float(row["step"]), float(v)))
+    a = np.array(pts, dtype=np.float64).reshape(-1, 2)
+    return a[:, 0], a[:, 1]
+
+
+def plot_loss_curves(log_rows: Sequence[Mapping], ax=None):
+    """Training loss vs step (log scale, left axis) and validation error (right axis).
+
+    ``log_rows``: dicts with "step" and "loss" (training rows) and/or "val_error"
+    (validation rows only); other keys are ignored. How to read it: the loss should fall
+    roughly linearly on the log axis and flatten; a validation error that turns up while
+    the loss keeps falling is overfitting. The two axes have separate scales: compare
+    shapes, not heights. Returns the loss axes; the validation axes (a twin sharing x) is
+    ``ax.figure.axes[-1]`` when any validation row is present.
+    """
+    steps, loss = _points(log_rows, "loss")
+    v_steps, val = _points(log_rows, "val_error")
+    if not len(steps) and not len(v_steps):
+        raise DataError("log_rows: no row has a 'loss' or a 'val_error'")
+    ax = ax if ax is not None else _new_axes((6.0, 3.5))
+    handles = []
+    if len(steps):
+        handles += ax.plot(steps, loss, color="C0", lw=1.2, label="training loss")
+        if np.all(loss > 0):
+            ax.set_yscale("log")
+    ax.set_xlabel("step")
+    ax.set_ylabel("training loss", color="C0")
+    if len(v_steps):
+        ax_val = ax.twinx()
+        handles += ax_val.plot(
+            v_steps, val, color="C3", marker="o", ms=3, lw=1.2, label="validation error"
+        )
+        ax_val.set_ylabel("validation error", color="C3")
+    ax.legend(handles=handles, loc="upper right", fontsize=8)
+    ax.set_title("training")
+    return ax
+
+
+_METRIC_LABELS = {"euler": "Euler-angle error", "mpjpe_mm": "MPJPE (mm)"}
+
+
+def plot_error_curves(results: Mapping, ax=None, horizons_ms=None):
+    """Error vs prediction time, averaged over actions, one line per model.
+
+    ``results``: name -> :class:`data_tools.protocol.ProtocolResult` (one metric for
+    all). The curve of a model is the plain mean over its scored actions of
+    ``curves[action]`` (mean error per future frame); future frame i sits at
+    ``40 (i + 1)`` ms. Markers sit at ``horizons_ms`` (the result's horizons, the
+    paper's 80 ... 1000 ms, by default): the values of Table 3. A result without
+    curves (read back from JSON) is drawn through its ``average`` at the horizons
+    only. How to read it: lower is better; lines that cross mean one model wins short
+    term and the other long term. Returns the axes.
+    """
+    if not results:
+        raise DataError("results: no model to plot")
+    metrics = {r.metric for r in results.values()}
+    if len(metrics) > 1:
+        raise DataError(f"results: mixed metrics {sorted(metrics)}; plot one metric at a time")
+    ax = ax if ax is not None else _new_axes((6.0, 4.0))
+    all_h = set()
+    for name, r in results.items():
+        horizons = tuple(horizons_ms if horizons_ms is not None else r.horizons_ms or HORIZONS_MS)
+        curves = [np.asarray(r.curves[a], dtype=np.float64) for a in r.actions if a in r.curves]
+        if curves:
+            n = min(len(c) for c in curves)
+            mean = np.mean([c[:n] for c in curves], axis=0)  # [n] over actions
+            ms = FRAME_MS * np.arange(1, n + 1)  # [n]: 40, 80, ...
+            marks = [int(h // FRAME_MS - 1) for h in horizons if FRAME_MS <= h <= FRAME_MS * n]
+            ax.plot(ms, mean, marker="o", ms=4, markevery=marks, lw=1.5, label=name)
+            all_h.update(int(ms[i]) for i in marks)
+        else:
+            avg = r.average
+            hs = [h for h in horizons if h in avg]
+            ax.plot(hs, [avg[h] for h in hs], marker="o", ms=4, lw=1.5, label=name)
+            all_h.update(hs)
+    if all_h:
+        ax.set_xticks(sorted(all_h))
+        ax.tick_params(axis="x", labelrotation=45)
+    ax.set_xlabel("prediction time (ms)")
+    ax.set_ylabel(_METRIC_LABELS.get(next(iter(metrics)), next(iter(metrics))))
+    ax.set_title("error vs time, mean over actions")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    return ax

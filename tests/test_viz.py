@@ -1,0 +1,314 @@
+"""Tests of scrnn_lite.viz: what each picture draws, checked on the artists' data."""
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+from matplotlib.colors import to_rgb  # noqa: E402
+from mpl_toolkits.mplot3d.art3d import Line3D  # noqa: E402
+from PIL import Image  # noqa: E402
+
+from data_tools.errors import DataError  # noqa: E402
+from data_tools.kinematics import forward_kinematics  # noqa: E402
+from data_tools.protocol import ProtocolResult  # noqa: E402
+from data_tools.skeleton import PARENTS_32  # noqa: E402
+from scrnn_lite import viz  # noqa: E402
+
+# Hand-summed bone offsets of the zero pose (mm, H3.6M y): Hips -> Spine -> Spine1 ->
+# Neck -> Head, and Hips -> RightUpLeg -> RightLeg -> RightFoot.
+HEAD_Y = 0.1 + 233.383263 + 257.077681 + 121.134938
+RIGHT_FOOT_Y = -(442.894612 + 454.206447)
+
+
+@pytest.fixture(autouse=True)
+def _close_figures():
+    yield
+    plt.close("all")
+
+
+def _frames(n, seed, scale=0.3):
+    """n random expmap frames [n, 99]; every frame differs from the others."""
+    return np.random.default_rng(seed).normal(0.0, scale, (n, 99))
+
+
+def _ax3d():
+    return plt.figure().add_subplot(projection="3d")
+
+
+def _line3d(ax):
+    return [line for line in ax.lines if isinstance(line, Line3D)]
+
+
+# --- skeletons -----------------------------------------------------------------------
+
+
+def test_bone_sides_follow_joint_names():
+    # 32 joints, root excluded: 31 bones; the two legs have 5 bones each (hip to end
+    # site), the two arms 8 each (clavicle to both end sites), the trunk 5.
+    assert len(viz.BONES_32) == 31
+    sides = dict(zip((j for _, j in viz.BONES_32), viz.BONE_SIDES_32))
+    assert [j for j, s in sides.items() if s == "right"] == [1, 2, 3, 4, 5, *range(24, 32)]
+    assert [j for j, s in sides.items() if s == "left"] == [6, 7, 8, 9, 10, *range(16, 24)]
+    assert [j for j, s in sides.items() if s == "centre"] == [11, 12, 13, 14, 15]
+
+
+def test_plot_pose_draws_31_bones_at_the_forward_kinematics_positions():
+    frame = _frames(1, seed=0)[0]
+    ax = viz.plot_pose(_ax3d(), frame)
+    lines = _line3d(ax)
+    assert len(lines) == 31
+    pos = forward_kinematics(frame)  # [32, 3], H3.6M axes
+    for line, (p, j) in zip(lines, viz.BONES_32):
+        assert PARENTS_32[j] == p
+        xs, ys, zs = (np.asarray(v) for v in line.get_data_3d())
+        # plotted (x, -z, y): parent then child
+        np.testing.assert_allclose(xs, pos[[p, j], 0])
+        np.testing.assert_allclose(ys, -pos[[p, j], 2])
+        np.testing.assert_allclose(zs, pos[[p, j], 1])
+
+
+def test_plot_pose_zero_pose_stands_upright_in_a_fixed_box():
+    ax = viz.plot_pose(_ax3d(), np.zeros(99), label="rest")
+    ends = {j: line.get_data_3d() for line, (_, j) in zip(_line3d(ax), viz.BONES_32)}
+    head_z = ends[14][2][1]  # child end of Neck -> Head, plotted vertical
+    hips_z = ends[1][2][0]  # parent end of Hips -> RightUpLeg
+    foot_z = ends[3][2][1]
+    assert hips_z == 0.0
+    assert head_z == pytest.approx(HEAD_Y)
+    assert foot_z == pytest.approx(RIGHT_FOOT_Y)
+    assert head_z > hips_z > foot_z
+    assert ax.get_xlim() == ax.get_ylim() == ax.get_zlim() == (-1000.0, 1000.0)
+    labels = [line.get_label() for line in ax.lines if not line.get_label().startswith("_")]
+    assert labels == ["rest"]  # one legend entry per skeleton
+
+
+def test_plot_pose_colours_left_and_right_limbs_in_two_shades():
+    ax = viz.plot_pose(_ax3d(), np.zeros(99), color=(0.2, 0.4, 0.6))
+    colour = {j: to_rgb(line.get_color()) for line, (_, j) in zip(_line3d(ax), viz.BONES_32)}
+    np.testing.assert_allclose(colour[13], (0.2, 0.4, 0.6))  # trunk: the colour itself
+    np.testing.assert_allclose(colour[7], (0.6, 0.7, 0.8))  # LeftLeg: halfway to white
+    np.testing.assert_allclose(colour[25], (0.12, 0.24, 0.36))  # RightArm: 0.6 x colour
+    assert {colour[j] for j in (6, 7, 8, 17, 18, 19)} == {colour[7]}
+    assert {colour[j] for j in (1, 2, 3, 25, 26, 27)} == {colour[25]}
+
+
+def test_plot_pose_rejects_a_frame_that_is_not_99_d():
+    with pytest.raises(DataError, match="frame99.*\\(96,\\)"):
+        viz.plot_pose(_ax3d(), np.zeros(96))
+
+
+def test_sequence_strip_has_one_panel_of_31_bones_per_drawn_frame():
+    frames = _frames(12, seed=1)
+    fig = viz.plot_sequence_strip(frames, every=5, title="walking")
+    assert len(fig.axes) == 3  # frames 0, 5, 10
+    assert [ax.get_title().split("\n")[0] for ax in fig.axes] == ["0", "5", "10"]
+    assert fig.axes[1].get_title().split("\n")[1] == "0.20 s"  # 5 frames at 25 Hz
+    assert fig.get_suptitle() == "walking"
+    for ax, t in zip(fig.axes, (0, 5, 10)):
+        lines = _line3d(ax)
+        assert len(lines) == 31
+        # bone Hips -> Spine ends at joint 11 of frame t
+        spine = lines[[j for _, j in viz.BONES_32].index(11)]
+        np.testing.assert_allclose(spine.get_data_3d()[2][1], forward_kinematics(frames[t])[11, 1])
+
+
+def test_sequence_strip_rejects_a_step_below_one():
+    with pytest.raises(DataError, match="every"):
+        viz.plot_sequence_strip(_frames(4, seed=1), every=0)
+
+
+# --- animation -----------------------------------------------------------------------
+
+TINY = {"panel_size": 1.5, "dpi": 40}
+
+
+def _gif_frames(path):
+    with Image.open(path) as im:
+        frames = []
+        for i in range(im.n_frames):
+            im.seek(i)
+            frames.append((np.asarray(im.convert("RGB")), im.info["duration"]))
+        return frames
+
+
+def _reddish(rgb):
+    """Pixels in the prediction's red shades (red well above green and blue)."""
+    r, g, b = (rgb[..., c].astype(int) for c in range(3))
+    return int(((r > g + 60) & (r > b + 60)).sum())
+
+
+def test_animate_prediction_gif_plays_observed_then_future_frames(tmp_path):
+    obs, truth, pred = _frames(3, seed=2), _frames(2, seed=3), _frames(2, seed=4)
+    out = viz.animate_prediction(obs, truth, pred, path=tmp_path / "clip.gif", **TINY)
+    assert out == str(tmp_path / "clip.gif")
+    assert (tmp_path / "clip.gif").stat().st_size > 0
+    frames = _gif_frames(out)
+    assert frames[0][0].shape[:2] == (76, 120)  # two panels
+    assert len(frames) == 5  # 3 observed + 2 future, every frame
+    assert all(d == 40 for _, d in frames)  # real time at 25 Hz
+    # the prediction panel (right half) turns red at the first future frame, not before
+    right = [rgb[:, rgb.shape[1] // 2 :] for rgb, _ in frames]
+    assert [_reddish(r) > 0 for r in right] == [False, False, False, True, True]
+    assert _reddish(frames[-1][0][:, : frames[-1][0].shape[1] // 2]) == 0  # truth: blue
+
+
+def test_animate_prediction_subsamples_with_every_and_max_frames(tmp_path):
+    obs, truth = _frames(3, seed=2), _frames(2, seed=3)
+    models = {"zero-velocity": np.repeat(obs[-1:], 2, 0), "model": _frames(2, seed=4)}
+    out = viz.animate_prediction(obs, truth, models, tmp_path / "a.gif", every=2, **TINY)
+    frames = _gif_frames(out)
+    assert len(frames) == 3  # timeline frames 0, 2, 4
+    assert frames[0][1] == 80  # each drawn frame lasts 2 / 25 s
+    # three panels of 1.5 in, 1.5 + 0.4 in high, at 40 dpi: 180 x 76 pixels
+    assert frames[0][0].shape[:2] == (76, 180)
+    out = viz.animate_prediction(obs, truth, models, tmp_path / "b.gif", max_frames=2, **TINY)
+    frames = _gif_frames(out)
+    assert len(frames) == 2  # step widened to ceil(5 / 2) = 3: frames 0, 3
+    assert frames[0][1] == 120
+
+
+def test_animate_prediction_html_file_and_string(tmp_path):
+    obs, truth, pred = _frames(2, seed=5), _frames(1, seed=6), _frames(1, seed=7)
+    out = viz.animate_prediction(obs, truth, pred, tmp_path / "clip.html", **TINY)
+    text = (tmp_path / "clip.html").read_text()
+    assert out == str(tmp_path / "clip.html")
+    assert "<script" in text
+    assert text.count("data:image/png;base64") == 3  # one embedded image per frame
+    html = viz.animate_prediction(obs, truth, pred, fmt="html", **TINY)
+    assert isinstance(html, str) and "<script" in html
+    gif = viz.animate_prediction(obs, truth, pred, fmt="gif", **TINY)
+    assert gif[:6] == b"GIF89a"
+    assert plt.get_fignums() == []  # the clip's figure is closed, no stray still
+
+
+def test_animate_prediction_checks_its_inputs():
+    obs, truth = _frames(3, seed=2), _frames(2, seed=3)
+    with pytest.raises(DataError, match="'bad'.*3 frames.*has 2"):
+        viz.animate_prediction(obs, truth, {"bad": _frames(3, seed=4)}, fmt="html")
+    with pytest.raises(DataError, match="observed"):
+        viz.animate_prediction(obs[:, :98], truth, truth, fmt="html")
+    with pytest.raises(DataError, match="fmt"):
+        viz.animate_prediction(obs, truth, truth, fmt="mp4")
+
+
+# --- heatmaps ------------------------------------------------------------------------
+
+
+def test_skeleton_attention_image_is_the_input_with_1_based_axes():
+    alpha = np.random.default_rng(8).dirichlet(np.ones(50), size=25)  # [T', T]
+    ax = viz.plot_skeleton_attention(alpha)
+    image = ax.images[0]
+    np.testing.assert_array_equal(image.get_array(), alpha)
+    assert image.get_extent() == [0.5, 50.5, 25.5, 0.5]
+    assert "observed frame" in ax.get_xlabel()
+    assert "decoding step" in ax.get_ylabel()
+    assert len(ax.figure.axes) == 2  # heatmap and colour bar
+    one_step = viz.plot_skeleton_attention(alpha[0], colorbar=False)
+    np.testing.assert_array_equal(one_step.images[0].get_array(), alpha[:1])
+
+
+def test_joint_attention_masks_the_diagonal():
+    rng = np.random.default_rng(9)
+    alpha = rng.random((17, 17))
+    ax = viz.plot_joint_attention(alpha)
+    shown = ax.images[0].get_array()
+    np.testing.assert_array_equal(np.ma.getmaskarray(shown), np.eye(17, dtype=bool))
+    off = ~np.eye(17, dtype=bool)
+    np.testing.assert_array_equal(shown.data[off], alpha[off])
+    assert ax.get_yticklabels()[0].get_text() == "1 Hips"
+    assert ax.get_yticklabels()[10].get_text() == "11 Head"
+    assert "query joint" in ax.get_ylabel() and "key joint" in ax.get_xlabel()
+    names = ["a", "b", "c"]
+    small = viz.plot_joint_attention(rng.random((3, 3)), joint_names=names, colorbar=False)
+    assert [t.get_text() for t in small.get_xticklabels()] == names
+
+
+def test_joint_attention_rejects_non_square_and_wrong_names():
+    with pytest.raises(DataError, match="square"):
+        viz.plot_joint_attention(np.zeros((3, 4)))
+    with pytest.raises(DataError, match="joint_names"):
+        viz.plot_joint_attention(np.zeros((3, 3)), joint_names=["a", "b"])
+
+
+def test_gamma_heatmap_groups_columns_by_joint():
+    gamma = np.random.default_rng(10).uniform(0.2, 1.0, (25, 51))  # [T', d]
+    ax = viz.plot_gamma(gamma)
+    np.testing.assert_array_equal(ax.images[0].get_array(), gamma)
+    assert list(ax.get_xticks()) == [3 * k + 1 for k in range(17)]  # joint middles
+    assert len(ax.lines) == 16  # separators between 17 joints
+    assert ax.images[0].get_clim() == (0.0, 1.0)
+    plain = viz.plot_gamma(gamma[:, :50], colorbar=False)  # not 3K: no joint grouping
+    assert len(plain.lines) == 0
+
+
+# --- curves --------------------------------------------------------------------------
+
+
+def test_loss_curves_hold_the_logged_points():
+    rows = [
+        {"step": 0, "loss": 1.0},
+        {"step": 10, "loss": 0.5, "lr": 1e-3},
+        {"step": 10, "val_error": 2.0},
+        {"step": 20, "loss": 0.25},
+        {"step": 20, "val_error": 1.5},
+    ]
+    ax = viz.plot_loss_curves(rows)
+    np.testing.assert_array_equal(ax.lines[0].get_xydata(), [[0, 1.0], [10, 0.5], [20, 0.25]])
+    assert ax.get_yscale() == "log"
+    val_ax = ax.figure.axes[-1]
+    assert val_ax is not ax
+    np.testing.assert_array_equal(val_ax.lines[0].get_xydata(), [[10, 2.0], [20, 1.5]])
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert labels == ["training loss", "validation error"]
+    only_train = viz.plot_loss_curves(rows[:2])
+    assert len(only_train.figure.axes) == 1
+
+
+def test_loss_curves_need_some_data():
+    with pytest.raises(DataError, match="log_rows"):
+        viz.plot_loss_curves([{"step": 1}])
+    with pytest.raises(DataError, match="row 0.*step"):
+        viz.plot_loss_curves([{"loss": 1.0}])
+
+
+def _result(curves, metric="euler", horizons=(80, 160)):
+    actions = {a: {ms: float(c[ms // 40 - 1]) for ms in horizons} for a, c in curves.items()}
+    return ProtocolResult(5, "srnn8", metric, horizons, actions, {}, {}, curves)
+
+
+def test_error_curves_average_over_actions_one_line_per_model():
+    a = _result(
+        {"walking": np.array([1.0, 2.0, 3.0, 4.0]), "eating": np.array([3.0, 4.0, 5.0, 6.0])}
+    )
+    b = _result(
+        {"walking": np.array([0.5, 0.5, 0.5, 0.5]), "eating": np.array([1.5, 1.5, 1.5, 1.5])}
+    )
+    ax = viz.plot_error_curves({"zero-velocity": a, "scrnn": b})
+    assert len(ax.lines) == 2
+    np.testing.assert_array_equal(ax.lines[0].get_xdata(), [40, 80, 120, 160])
+    np.testing.assert_array_equal(ax.lines[0].get_ydata(), [2.0, 3.0, 4.0, 5.0])
+    np.testing.assert_array_equal(ax.lines[1].get_ydata(), [1.0, 1.0, 1.0, 1.0])
+    assert ax.lines[0].get_markevery() == [1, 3]  # 80 ms and 160 ms
+    assert [t.get_text() for t in ax.get_legend().get_texts()] == ["zero-velocity", "scrnn"]
+    assert list(ax.get_xticks()) == [80, 160]
+    assert ax.get_ylabel() == "Euler-angle error"
+    marked = viz.plot_error_curves({"m": a}, horizons_ms=(120,))
+    assert marked.lines[0].get_markevery() == [2]
+
+
+def test_error_curves_without_curves_use_the_table_values():
+    r = _result({"walking": np.array([1.0, 2.0, 3.0, 4.0])}, metric="mpjpe_mm")
+    r.curves = {}  # as read back from JSON
+    ax = viz.plot_error_curves({"m": r})
+    np.testing.assert_array_equal(ax.lines[0].get_xydata(), [[80, 2.0], [160, 4.0]])
+    assert ax.get_ylabel() == "MPJPE (mm)"
+
+
+def test_error_curves_refuse_mixed_metrics():
+    a = _result({"walking": np.ones(4)})
+    b = _result({"walking": np.ones(4)}, metric="mpjpe_mm")
+    with pytest.raises(DataError, match="mixed metrics"):
+        viz.plot_error_curves({"a": a, "b": b})
