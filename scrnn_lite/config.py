@@ -91,6 +91,8 @@ class _Serializable:
         for f in dataclasses.fields(self):
             if f.name in CHOICES:
                 v = getattr(self, f.name)
+                if v is None and f.default is None:
+                    continue
                 if v not in CHOICES[f.name]:
                     raise ConfigError(
                         f"{f.name} = {v!r} is not valid; choose one of {list(CHOICES[f.name])}"
@@ -228,7 +230,7 @@ class TrainConfig(_Serializable):
     n_observed: int = 50  # T
     n_future: int = 10  # T' (10 short term, 25 long term)
     # --- objective (item 10)
-    objective: str = "mse+wgram"
+    objective: str | None = None  # None: the model's own ("mse+wgram" for SC-RNN)
     gram_weight: float | None = None  # None: 0.01 for T' = 10, 0.002 for T' = 25
     gram_rbf_tau: float = 2.0
     gram_norm: str = "T_obs"
@@ -243,6 +245,7 @@ class TrainConfig(_Serializable):
     batch_size: int = 32
     iterations: int = 100000
     grad_clip: float | None = 5.0
+    input_noise_ramp: int = 3300  # steps over which ERD / LSTM-3LR input noise grows
     # --- validation and logging
     validate_every: int = 1000
     validation_windows: str = "srnn8"

@@ -5,3 +5,7 @@ file or flag; the CLI prints them without a traceback."""
 
 class ConfigError(Exception):
     """A bad configuration, checkpoint or command-line value."""
+
+
+class TrainingStopped(Exception):
+    """Training stopped on purpose (a NaN or Inf loss); the last good checkpoint is kept."""

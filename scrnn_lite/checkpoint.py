@@ -1,0 +1,136 @@
+"""Checkpoints: written atomically, loaded safely, checked against the config and version.
+
+A checkpoint is a plain dict of tensors, numbers, strings and lists (so that
+``torch.load(..., weights_only=True)`` can read it without running any code):
+
+``{"format", "format_version", "library_version", "config" (RunConfig as a dict),
+"stats" (normalisation statistics), "model" (state dict), "optimizer", "step", "rng",
+"val_error", "best_val_error", "world_size"}``.
+
+Writing goes to a temporary file in the same folder, then ``os.replace`` renames it over
+the old one: a run killed at any moment leaves the last good checkpoint intact.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from data_tools.normalization import NormStats
+
+from . import __version__
+from .config import RunConfig
+from .errors import ConfigError
+
+FORMAT = "scrnn-kit/checkpoint"
+FORMAT_VERSION = 1
+LAST, BEST = "last.pt", "best.pt"
+
+
+def atomic_save(obj: Any, path: str | os.PathLike) -> None:
+    """``torch.save`` to ``path`` through a temporary file and a rename."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        torch.save(obj, tmp)
+        with open(tmp, "rb") as f:
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def make_checkpoint(
+    run_config: RunConfig,
+    stats: NormStats,
+    model: torch.nn.Module,
+    optimizer: torch.optim.Optimizer | None,
+    step: int,
+    rng: dict[str, Any],
+    **extra: Any,
+) -> dict[str, Any]:
+    return {
+        "format": FORMAT,
+        "format_version": FORMAT_VERSION,
+        "library_version": __version__,
+        "config": run_config.to_dict(),
+        "stats": stats.to_dict(),
+        "model": model.state_dict(),
+        "optimizer": optimizer.state_dict() if optimizer is not None else None,
+        "step": step,
+        "rng": rng,
+        **extra,
+    }
+
+
+def resolve(path: str | os.PathLike) -> Path:
+    """A checkpoint file, or the best (else last) checkpoint of a run folder."""
+    path = Path(path)
+    if path.is_dir():
+        for name in (BEST, LAST):
+            if (path / name).is_file():
+                return path / name
+        raise ConfigError(f"{path}: run folder holds no checkpoint ({BEST} or {LAST})")
+    if not path.is_file():
+        raise ConfigError(f"{path}: no such checkpoint or run folder")
+    return path
+
+
+def load_checkpoint(path: str | os.PathLike, map_location="cpu") -> dict[str, Any]:
+    """Read and validate a checkpoint (``weights_only=True``: no code is executed)."""
+    path = resolve(path)
+    try:
+        ckpt = torch.load(path, map_location=map_location, weights_only=True)
+    except Exception as e:  # a damaged file or not a torch file at all
+        raise ConfigError(f"{path}: not a readable checkpoint ({type(e).__name__}: {e})") from None
+    if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
+        raise ConfigError(f"{path}: not a scrnn-kit checkpoint")
+    if ckpt.get("format_version") != FORMAT_VERSION:
+        raise ConfigError(
+            f"{path}: checkpoint format {ckpt.get('format_version')} written by scrnn-kit "
+            f"{ckpt.get('library_version')}; this is scrnn-kit {__version__} (format "
+            f"{FORMAT_VERSION}); retrain or use the matching version"
+        )
+    ckpt["path"] = str(path)
+    return ckpt
+
+
+def config_differences(a: dict, b: dict, prefix: str = "") -> list[str]:
+    """Keys whose values differ between two nested config dicts, as ``key: a -> b``."""
+    out = []
+    for key in sorted(set(a) | set(b)):
+        va, vb = a.get(key, "<absent>"), b.get(key, "<absent>")
+        if isinstance(va, dict) and isinstance(vb, dict):
+            out += config_differences(va, vb, f"{prefix}{key}.")
+        elif va != vb and not (isinstance(va, list | tuple) and list(va) == list(vb or [])):
+            out.append(f"{prefix}{key}: {va!r} -> {vb!r}")
+    return out
+
+
+def check_same_config(ckpt: dict, run_config: RunConfig, ignore: tuple[str, ...] = ()) -> None:
+    """Refuse to continue a run under a different config (names every differing key)."""
+    diffs = [
+        d for d in config_differences(ckpt["config"], run_config.to_dict())
+        if not any(d.startswith(i) for i in ignore)
+    ]  # fmt: skip
+    if diffs:
+        raise ConfigError(
+            f"{ckpt.get('path', 'checkpoint')}: written with another config; differing "
+            "keys:\n  " + "\n  ".join(diffs)
+        )
+
+
+def load_model_state(model: torch.nn.Module, ckpt: dict) -> None:
+    """Load weights, turning a shape or key mismatch into a clear message."""
+    try:
+        model.load_state_dict(ckpt["model"])
+    except RuntimeError as e:
+        first = str(e).splitlines()[0:3]
+        raise ConfigError(
+            f"{ckpt.get('path', 'checkpoint')}: weights do not fit the model built from its "
+            f"config ({' '.join(first)})"
+        ) from None

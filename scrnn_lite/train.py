@@ -1,0 +1,530 @@
+"""Training: random windows of the training subjects, the objective, the optimiser and
+schedule of Sec. 4.2, validation with the protocol, checkpoints, resume, data-parallel.
+
+>>> from scrnn_lite.config import RunConfig, TrainConfig, model_config
+>>> run = RunConfig(model_config("scrnn", hidden_size=64),
+...                 TrainConfig(data="synthetic", iterations=200))
+>>> result = train(run, "runs/tiny")                    # doctest: +SKIP
+
+A run folder holds ``config.json``, ``meta.json`` (seed, versions, device, threads),
+``log.jsonl`` (one JSON object per logged step or validation), ``metrics.json`` (the
+last validation), ``last.pt`` and ``best.pt`` (lowest validation error) and
+``loss.png``. ``train(..., resume=True)`` continues a run exactly where its last
+checkpoint left it: model, optimiser, step, and the random streams.
+
+Under ``torchrun --nproc_per_node N`` the same call trains data-parallel
+(DistributedDataParallel; gloo on CPU, nccl on GPU): each process draws its own batches
+of ``batch_size`` windows, gradients are averaged, and only rank 0 validates and writes.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import platform
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.distributed as dist
+
+from data_tools.dataset import open_dataset
+from data_tools.errors import DataError
+from data_tools.normalization import NormStats, compute_stats
+from data_tools.protocol import load_windows
+
+from . import __version__
+from .checkpoint import (
+    BEST,
+    LAST,
+    atomic_save,
+    check_same_config,
+    load_checkpoint,
+    load_model_state,
+    make_checkpoint,
+)
+from .config import RunConfig
+from .errors import ConfigError, TrainingStopped
+from .evaluate import ModelPredictor, evaluate, model_horizons
+from .losses import training_loss
+from .registry import build_model, is_trainable
+
+# config keys that may change when a run is resumed (more iterations, another device)
+RESUMABLE_CHANGES = ("train.iterations", "train.device")
+DEFAULT_OBJECTIVE = {"scrnn": "mse+wgram", "mhu": "mse+gram_pair"}  # others: "mse"
+
+
+# --- data ----------------------------------------------------------------------------
+
+
+@dataclass
+class TrainingData:
+    """Normalised 25 Hz training sequences and a sampler of random windows."""
+
+    sequences: list[np.ndarray]  # each [N_i, 99], float32, normalised
+    names: list[str]
+
+    @classmethod
+    def from_dataset(cls, dataset, subjects, actions, stats: NormStats, length: int):
+        seqs, names = [], []
+        for rid, frames in dataset.iter_recordings(subjects, actions):
+            if len(frames) >= length:
+                seqs.append(stats.normalize(frames).astype(np.float32))
+                names.append(str(rid))
+        if not seqs:
+            raise DataError(
+                f"{dataset.root}: no training recording of subjects {list(subjects)} has "
+                f"{length} frames at 25 Hz"
+            )
+        return cls(seqs, names)
+
+    def sample(self, rng: np.random.Generator, batch: int, length: int) -> np.ndarray:
+        """``batch`` windows of ``length`` frames: a recording uniformly, then a start
+        uniformly (Martinez et al.'s sampler). [B, length, 99]."""
+        idx = rng.integers(0, len(self.sequences), size=batch)
+        out = np.empty((batch, length, self.sequences[0].shape[1]), dtype=np.float32)
+        for b, i in enumerate(idx):
+            seq = self.sequences[i]
+            s = rng.integers(0, len(seq) - length + 1)
+            out[b] = seq[s : s + length]
+        return out
+
+
+# --- distributed ---------------------------------------------------------------------
+
+
+@dataclass
+class Dist:
+    """Where this process stands in a data-parallel run (world size 1 when alone)."""
+
+    rank: int = 0
+    world_size: int = 1
+    started_here: bool = False
+
+    @property
+    def is_main(self) -> bool:
+        return self.rank == 0
+
+    @classmethod
+    def from_env(cls, device: torch.device) -> Dist:
+        world = int(os.environ.get("WORLD_SIZE", "1"))
+        if world <= 1:
+            return cls()
+        started = False
+        if not dist.is_initialized():
+            dist.init_process_group(backend="nccl" if device.type == "cuda" else "gloo")
+            started = True
+        return cls(dist.get_rank(), dist.get_world_size(), started)
+
+    def all_finite(self, value: float) -> bool:
+        """True when ``value`` is finite on every process (all stop together)."""
+        if self.world_size == 1:
+            return math.isfinite(value)
+        flag = torch.tensor([0.0 if math.isfinite(value) else 1.0])
+        dist.all_reduce(flag)
+        return flag.item() == 0
+
+    def gather(self, obj):
+        if self.world_size == 1:
+            return [obj]
+        out = [None] * self.world_size
+        dist.all_gather_object(out, obj)
+        return out
+
+    def barrier(self):
+        if self.world_size > 1:
+            dist.barrier()
+
+    def close(self):
+        if self.started_here:
+            dist.destroy_process_group()
+
+
+def resolve_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name == "cuda" and not torch.cuda.is_available():
+        raise ConfigError("--device cuda: no CUDA device is available here")
+    if name == "cuda" and "LOCAL_RANK" in os.environ:
+        return torch.device("cuda", int(os.environ["LOCAL_RANK"]))
+    return torch.device(name)
+
+
+# --- the loop ------------------------------------------------------------------------
+
+
+@dataclass
+class TrainResult:
+    run_dir: Path
+    step: int
+    best_val_error: float | None
+    last_val_error: float | None
+    log: list[dict] = field(default_factory=list)
+
+
+def learning_rate(step: int, cfg) -> float:
+    """``lr * decay^(step // every)``: the step decay of Sec. 4.2 (item 11)."""
+    return cfg.learning_rate * cfg.lr_decay ** (step // cfg.lr_decay_every)
+
+
+def make_optimizer(params, cfg) -> torch.optim.Optimizer:
+    if cfg.optimizer == "sgd":
+        return torch.optim.SGD(params, lr=cfg.learning_rate, momentum=cfg.momentum)
+    if cfg.optimizer == "rmsprop":
+        return torch.optim.RMSprop(params, lr=cfg.learning_rate, momentum=cfg.momentum)
+    return torch.optim.Adam(params, lr=cfg.learning_rate)
+
+
+def objective_of(run: RunConfig) -> str:
+    return run.train.objective or DEFAULT_OBJECTIVE.get(run.model.model, "mse")
+
+
+def input_noise_std(step: int, model_cfg, train_cfg) -> float:
+    """Noisy-input curriculum of ERD / LSTM-3LR: std from 0.01 to the maximum over
+    ``input_noise_ramp`` steps (the SRNN code's schedule), 0 for other models."""
+    top = model_cfg.input_noise_std
+    if top <= 0:
+        return 0.0
+    frac = min(1.0, step / max(1, train_cfg.input_noise_ramp))
+    return 0.01 + (top - 0.01) * frac
+
+
+def _rng_state(np_rng: np.random.Generator, noise_gen: torch.Generator) -> dict:
+    return {"numpy": np_rng.bit_generator.state, "torch_noise": noise_gen.get_state()}
+
+
+def _set_rng_state(state: dict, np_rng: np.random.Generator, noise_gen: torch.Generator):
+    np_rng.bit_generator.state = state["numpy"]
+    noise_gen.set_state(state["torch_noise"])
+
+
+class Trainer:
+    """One training run. ``run()`` trains to ``config.train.iterations`` steps."""
+
+    def __init__(
+        self,
+        run: RunConfig,
+        run_dir: str | os.PathLike,
+        resume: bool = False,
+        progress: bool = True,
+        dataset=None,
+        on_validation: Callable[[int, float], None] | None = None,
+    ):
+        self.run_cfg, self.cfg = run, run.train
+        self.run_dir = Path(run_dir)
+        self.progress = progress
+        self.on_validation = on_validation
+        self.device = resolve_device(self.cfg.device)
+        self.dist = Dist.from_env(self.device)
+        if self.dist.world_size > 1 and self.device.type == "cuda":
+            self.device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", 0)))
+        self.dataset = dataset if dataset is not None else open_dataset(
+            self.cfg.data, seed=self.cfg.synthetic_seed
+        )
+        cfg = self.cfg
+        self.length = cfg.n_observed + cfg.n_future
+        if run.model.n_observed != cfg.n_observed:
+            raise ConfigError(
+                f"model.n_observed = {run.model.n_observed} but train.n_observed = "
+                f"{cfg.n_observed}; they must agree"
+            )
+        ckpt = self._resume_checkpoint() if resume else None
+        if ckpt is not None:
+            self.stats = NormStats.from_dict(ckpt["stats"])
+        else:
+            self.stats = compute_stats(self.dataset, cfg.training_subjects, cfg.actions)
+        self.data = TrainingData.from_dataset(
+            self.dataset, cfg.training_subjects, cfg.actions, self.stats, self.length
+        )
+        with torch.random.fork_rng(devices=[]):  # model init: seeded, global RNG untouched
+            torch.manual_seed(cfg.seed)
+            self.model = build_model(run.model, self.stats.used_dims).to(self.device)
+        self.trainable = is_trainable(self.model)
+        self.optimizer = (
+            make_optimizer(self.model.parameters(), cfg) if self.trainable else None
+        )
+        self.np_rng = np.random.default_rng([cfg.seed, self.dist.rank])
+        self.noise_gen = torch.Generator().manual_seed(cfg.seed * 1000 + self.dist.rank)
+        self.step = 0
+        self.best_val = math.inf
+        self.last_val: float | None = None
+        self.log_rows: list[dict] = []
+        self._val_windows = None
+        if ckpt is not None:
+            self._restore(ckpt)
+        self.net = self.model
+        if self.dist.world_size > 1 and self.trainable:
+            from torch.nn.parallel import DistributedDataParallel
+
+            ids = [self.device.index] if self.device.type == "cuda" else None
+            self.net = DistributedDataParallel(self.model, device_ids=ids)
+
+    # --- checkpoints ---------------------------------------------------------------
+
+    def _resume_checkpoint(self) -> dict:
+        path = self.run_dir / LAST
+        if not path.is_file():
+            raise ConfigError(f"--resume {self.run_dir}: no {LAST} to resume from")
+        ckpt = load_checkpoint(path)
+        check_same_config(ckpt, self.run_cfg, ignore=RESUMABLE_CHANGES)
+        saved_world = ckpt.get("world_size", 1)
+        if saved_world != self.dist.world_size:
+            raise ConfigError(
+                f"{path}: written by a run of {saved_world} process(es); resume it with "
+                f"the same number (now {self.dist.world_size})"
+            )
+        return ckpt
+
+    def _restore(self, ckpt: dict) -> None:
+        load_model_state(self.model, ckpt)
+        if self.optimizer is not None and ckpt["optimizer"] is not None:
+            self.optimizer.load_state_dict(ckpt["optimizer"])
+        self.step = int(ckpt["step"])
+        self.best_val = float(ckpt.get("best_val_error", math.inf))
+        self.last_val = ckpt.get("val_error")
+        _set_rng_state(ckpt["rng"][self.dist.rank], self.np_rng, self.noise_gen)
+        log = self.run_dir / "log.jsonl"
+        if log.is_file():  # keep the log consistent with the checkpoint's step
+            rows = [json.loads(line) for line in log.read_text().splitlines() if line.strip()]
+            self.log_rows = [r for r in rows if r["step"] <= self.step]
+
+    def save(self, name: str = LAST) -> None:
+        """Write a checkpoint; rank 0 writes.
+
+        ``last.pt`` holds every process's random streams (all processes join the gather),
+        so a data-parallel run resumes exactly; ``best.pt`` is written by rank 0 alone,
+        right after its validation, and is for evaluation.
+        """
+        own = _rng_state(self.np_rng, self.noise_gen)
+        states = self.dist.gather(own) if name == LAST else [own]
+        if not self.dist.is_main:
+            return
+        ckpt = make_checkpoint(
+            self.run_cfg, self.stats, self.model, self.optimizer, self.step, states,
+            val_error=self.last_val, best_val_error=self.best_val,
+            world_size=self.dist.world_size,
+        )  # fmt: skip
+        atomic_save(ckpt, self.run_dir / name)
+
+    # --- one step ------------------------------------------------------------------
+
+    def loss_on(self, batch: torch.Tensor) -> tuple[torch.Tensor, dict]:
+        """Objective of one batch [B, T+T', 99] (normalised)."""
+        cfg, mcfg = self.cfg, self.run_cfg.model
+        observed, future = batch[:, : cfg.n_observed], batch[:, cfg.n_observed :]
+        std = input_noise_std(self.step, mcfg, cfg)
+        if std > 0:  # the noisy-input curriculum perturbs inputs, never the targets
+            noise = torch.randn(batch.shape, generator=self.noise_gen).to(batch) * std
+            observed = observed + noise[:, : cfg.n_observed]
+            teacher = future + noise[:, cfg.n_observed :]
+        else:
+            teacher = future
+        teacher = teacher if mcfg.decoder_feed == "ground_truth" else None
+        pred = self.net(observed, cfg.n_future, teacher)
+        cols = self.model.mapping.loss_columns
+        p, t = pred[..., cols], future[..., cols]
+        if cfg.loss_space == "raw":
+            std_t = torch.as_tensor(self.stats.std, dtype=p.dtype, device=p.device)[cols]
+            mean_t = torch.as_tensor(self.stats.mean, dtype=p.dtype, device=p.device)[cols]
+            p, t = p * std_t + mean_t, t * std_t + mean_t
+        return training_loss(
+            p, t,
+            objective=objective_of(self.run_cfg),
+            gram_weight=cfg.effective_gram_weight,
+            gram_rbf_tau=cfg.gram_rbf_tau,
+            gram_norm=cfg.gram_norm,
+            n_observed=cfg.n_observed,
+            gram_weights_from=cfg.gram_weights_from,
+        )  # fmt: skip
+
+    def train_step(self) -> dict:
+        cfg = self.cfg
+        batch = torch.as_tensor(
+            self.data.sample(self.np_rng, cfg.batch_size, self.length), device=self.device
+        )
+        for g in self.optimizer.param_groups:
+            g["lr"] = learning_rate(self.step, cfg)
+        loss, terms = self.loss_on(batch)
+        if not self.dist.all_finite(loss.item()):
+            raise TrainingStopped(
+                f"the loss became {loss.item()} at step {self.step + 1}; stopped. The last "
+                f"good checkpoint is {self.run_dir / LAST} (step "
+                f"{self._last_saved_step}); lower learning_rate or set grad_clip"
+            )
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        grad_norm = None
+        if cfg.grad_clip is not None:
+            grad_norm = float(torch.nn.utils.clip_grad_norm_(self.model.parameters(), cfg.grad_clip))
+        self.optimizer.step()
+        self.step += 1
+        return {**terms, "lr": self.optimizer.param_groups[0]["lr"], "grad_norm": grad_norm}
+
+    # --- validation ----------------------------------------------------------------
+
+    def validate(self) -> float | None:
+        """Protocol (srnn8) on the validation subject: mean Euler error over the scored
+        actions and the model's horizons. Rank 0 only."""
+        subject = self.cfg.validation_subject
+        if subject is None or not self.dist.is_main:
+            return None
+        if self._val_windows is None:
+            self._val_windows = load_windows(
+                self.dataset, subject, self.cfg.actions, self.cfg.validation_windows
+            )
+        hz = model_horizons(self.cfg.n_future)
+        predictor = ModelPredictor(self.model, self.stats, self.device)
+        res = evaluate(predictor, None, horizons_ms=hz, metrics=("euler",),
+                       protocol_windows=self._val_windows)["euler"]  # fmt: skip
+        if not res.actions:
+            return None
+        avg = res.average
+        err = float(np.mean([avg[ms] for ms in hz]))
+        row = {"step": self.step, "val_error": err, "val": {str(k): v for k, v in avg.items()}}
+        self._log(row)
+        self.last_val = err
+        improved = err < self.best_val
+        if improved:
+            self.best_val = err
+        msg = (
+            f"step {self.step}: validation S{subject} mean {err:.3f} rad (best "
+            f"{self.best_val:.3f}) | " + " ".join(f"{ms}ms {avg[ms]:.2f}" for ms in hz)
+        )
+        self._print(msg)
+        if self.on_validation:
+            self.on_validation(self.step, err)
+        return err if improved else None
+
+    # --- bookkeeping ---------------------------------------------------------------
+
+    def _print(self, msg: str) -> None:
+        if self.progress:
+            from tqdm.auto import tqdm
+
+            tqdm.write(msg)
+
+    def _log(self, row: dict) -> None:
+        self.log_rows.append(row)
+        with open(self.run_dir / "log.jsonl", "a") as f:
+            f.write(json.dumps(row) + "\n")
+
+    def _write_meta(self) -> None:
+        meta = {
+            "seed": self.cfg.seed,
+            "library_version": __version__,
+            "torch_version": torch.__version__,
+            "numpy_version": np.__version__,
+            "python": platform.python_version(),
+            "device": str(self.device),
+            "threads": torch.get_num_threads(),
+            "world_size": self.dist.world_size,
+            "objective": objective_of(self.run_cfg),
+            "parameters": sum(p.numel() for p in self.model.parameters()),
+            "training_recordings": len(self.data.sequences),
+        }
+        (self.run_dir / "config.json").write_text(self.run_cfg.to_json())
+        (self.run_dir / "meta.json").write_text(json.dumps(meta, indent=1))
+        (self.run_dir / "stats.json").write_text(json.dumps(self.stats.to_dict()))
+
+    def _rewrite_log(self) -> None:
+        with open(self.run_dir / "log.jsonl", "w") as f:
+            for row in self.log_rows:
+                f.write(json.dumps(row) + "\n")
+
+    def _finish(self) -> None:
+        if self.last_val is not None:
+            metrics = {"step": self.step, "val_error": self.last_val,
+                       "best_val_error": self.best_val}  # fmt: skip
+            last_val_row = next((r for r in reversed(self.log_rows) if "val" in r), None)
+            if last_val_row:
+                metrics["val"] = last_val_row["val"]
+            (self.run_dir / "metrics.json").write_text(json.dumps(metrics, indent=1))
+        rows = [r for r in self.log_rows if "loss" in r or "val_error" in r]
+        if rows:
+            import matplotlib
+
+            matplotlib.use("Agg", force=False)
+            from .viz import plot_loss_curves
+
+            ax = plot_loss_curves(rows)
+            ax.figure.savefig(self.run_dir / "loss.png", dpi=100, bbox_inches="tight")
+            import matplotlib.pyplot as plt
+
+            plt.close(ax.figure)
+
+    # --- the run -------------------------------------------------------------------
+
+    def run(self) -> TrainResult:
+        cfg = self.cfg
+        if self.dist.is_main:
+            self.run_dir.mkdir(parents=True, exist_ok=True)
+            self._write_meta()
+            self._rewrite_log()
+        self._last_saved_step = self.step
+        if not self.trainable:
+            if self.step == 0:
+                self.validate()
+            self.save(LAST)
+            self._finish() if self.dist.is_main else None
+            return TrainResult(self.run_dir, self.step, self.best_val_or_none, self.last_val,
+                               self.log_rows)  # fmt: skip
+        bar = None
+        if self.progress and self.dist.is_main:
+            from tqdm.auto import tqdm
+
+            bar = tqdm(total=cfg.iterations, initial=self.step, desc="training",
+                       unit="step", dynamic_ncols=True)  # fmt: skip
+        t0 = time.perf_counter()
+        self.net.train()
+        try:
+            while self.step < cfg.iterations:
+                out = self.train_step()
+                if bar is not None:
+                    bar.update(1)
+                    bar.set_postfix(loss=f"{out['total']:.4f}", refresh=False)
+                if self.dist.is_main and (self.step % cfg.log_every == 0 or self.step == 1):
+                    self._log({"step": self.step, "loss": out["total"], **{
+                        k: v for k, v in out.items() if k != "total"},
+                        "elapsed_s": round(time.perf_counter() - t0, 3)})  # fmt: skip
+                done = self.step == cfg.iterations
+                if self.step % cfg.validate_every == 0 or done:
+                    improved = self.validate()
+                    if improved is not None:
+                        self.save(BEST)
+                if self.step % cfg.checkpoint_every == 0 or done:
+                    self.save(LAST)
+                    self._last_saved_step = self.step
+        finally:
+            if bar is not None:
+                bar.close()
+            if self.dist.is_main:
+                self._finish()
+        self.dist.barrier()
+        return TrainResult(self.run_dir, self.step, self.best_val_or_none, self.last_val,
+                           self.log_rows)  # fmt: skip
+
+    @property
+    def best_val_or_none(self) -> float | None:
+        return None if math.isinf(self.best_val) else self.best_val
+
+    def close(self) -> None:
+        self.dist.close()
+
+
+def train(
+    run: RunConfig,
+    run_dir: str | os.PathLike,
+    resume: bool = False,
+    progress: bool = True,
+    dataset=None,
+) -> TrainResult:
+    """Train ``run`` into ``run_dir`` (or continue it with ``resume=True``)."""
+    trainer = Trainer(run, run_dir, resume=resume, progress=progress, dataset=dataset)
+    try:
+        return trainer.run()
+    finally:
+        trainer.close()
