@@ -46,6 +46,21 @@ class DuplicateRecordingWarning(UserWarning):
 # --- parsing one file ----------------------------------------------------------------
 
 
+def _gzip_prefix(raw: bytes) -> bytes:
+    """As much text as a damaged or truncated gzip stream still yields (every member)."""
+    out = []
+    while raw:
+        d = zlib.decompressobj(16 + zlib.MAX_WBITS)
+        try:
+            out.append(d.decompress(raw))
+        except zlib.error:
+            break
+        if not d.eof:
+            break
+        raw = d.unused_data
+    return b"".join(out)
+
+
 def _read_bytes(path: Path) -> bytes:
     try:
         if path.suffix == ".gz":
@@ -55,7 +70,12 @@ def _read_bytes(path: Path) -> bytes:
     except FileNotFoundError:
         raise DataError(f"{path}: file not found") from None
     except (EOFError, gzip.BadGzipFile, zlib.error) as e:
-        raise DataError(f"{path}: damaged or truncated gzip file ({e})") from None
+        # name the first line that could not be recovered, so the user sees how far it got
+        n_complete = _gzip_prefix(path.read_bytes()).count(b"\n")
+        raise DataError(
+            f"{path}, line {n_complete + 1}: damaged or truncated gzip file ({e}); "
+            f"{n_complete} complete lines could be read"
+        ) from None
     except OSError as e:
         raise DataError(f"{path}: cannot read ({e})") from None
 
@@ -66,6 +86,8 @@ def _locate_error(path: Path, text: bytes) -> str:
     if lines and lines[-1] == b"":
         lines.pop()
     for n, line in enumerate(lines, start=1):
+        if not line.strip():
+            continue  # numpy.loadtxt skips blank lines; so must the search for the bad one
         fields = line.rstrip(b"\r").split(b",")
         if len(fields) != FRAME_DIM:
             what = "truncated line" if n == len(lines) and not text.endswith(b"\n") else "line"
@@ -87,7 +109,10 @@ def parse_recording(path: str | os.PathLike, text: bytes | None = None) -> np.nd
     if text is None:
         text = _read_bytes(path)
     if not text.strip():
-        raise DataError(f"{path}: empty file (no frames)")
+        raise DataError(
+            f"{path}, line 1: empty file (no frames; expected {FRAME_DIM} comma-separated "
+            "values per line)"
+        )
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
@@ -251,8 +276,10 @@ class H36MDataset:
         p = self.path(subject, action, sub)
         rid = RecordingId(subject, action, sub)
         if p is None:
-            raise DataError(f"{self.root / f'S{subject}' / f'{action}_{sub}.txt[.gz]'}: "
-                            f"recording {rid} not found")
+            raise DataError(
+                f"{self.root / f'S{subject}' / f'{action}_{sub}.txt[.gz]'}: "
+                f"recording {rid} not found"
+            )
         rec = read_recording(p, self.use_cache)
         self._note_digest(rid, rec.digest)
         return rec

@@ -43,7 +43,8 @@ def forward_kinematics(frames, *, root_at_origin: bool = True):
     if xp is np:
         offsets = OFFSETS_32
     else:
-        offsets = torch.as_tensor(OFFSETS_32, dtype=frames.dtype, device=frames.device)
+        # a copy: OFFSETS_32 is read-only, and torch warns when wrapping read-only memory
+        offsets = torch.tensor(OFFSETS_32, dtype=frames.dtype, device=frames.device)
     world, pos = [], []
     for j, p in enumerate(PARENTS_32):
         if p < 0:
@@ -57,7 +58,10 @@ def forward_kinematics(frames, *, root_at_origin: bool = True):
 
 
 def mpjpe(pred_positions, true_positions):
-    """Mean per-joint position error: Euclidean distance averaged over joints. [..., J, 3] -> [...]."""
+    """Mean per-joint position error: Euclidean distance averaged over joints.
+
+    [..., J, 3] x [..., J, 3] -> [...].
+    """
     d = _asarray(pred_positions) - _asarray(true_positions)
     xp = _xp(d)
     return xp.sqrt((d * d).sum(-1)).mean(-1)

@@ -102,7 +102,9 @@ def rotmat_to_quat(R):
         ],
         -2,
     )  # [..., 4, 4]: row i is 4 q_i q
-    diag = _stack(xp, [1 + trace, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22], -1)
+    diag = _stack(
+        xp, [1 + trace, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22], -1
+    )
     best = diag.argmax(-1)  # [...]
     if xp is np:
         row = np.take_along_axis(cand, best[..., None, None].repeat(4, -1), -2)[..., 0, :]
@@ -140,9 +142,10 @@ def expmap_to_quat(r):
     theta2 = (r * r).sum(-1)
     small = theta2 < 1e-6
     safe = xp.sqrt(xp.where(small, xp.ones_like(theta2), theta2))
-    # sin(t/2)/t, with its series for small t
-    s = xp.where(small, 0.5 - theta2 / 48.0, xp.sin(safe / 2) / safe)
-    w = xp.where(small, 1.0 - theta2 / 8.0, xp.cos(safe / 2))
+    # sin(t/2)/t and cos(t/2), with their series for small t (to t^4: the first dropped
+    # term, t^6 / 46080, is below float64 resolution for t^2 < 1e-6)
+    s = xp.where(small, 0.5 - theta2 / 48.0 + theta2 * theta2 / 3840.0, xp.sin(safe / 2) / safe)
+    w = xp.where(small, 1.0 - theta2 / 8.0 + theta2 * theta2 / 384.0, xp.cos(safe / 2))
     return xp.concatenate([w[..., None], s[..., None] * r], -1)
 
 
@@ -160,7 +163,10 @@ def quat_to_expmap(q):
     n2 = (v * v).sum(-1)
     small = n2 < 1e-12
     n = xp.sqrt(xp.where(small, xp.ones_like(n2), n2))
-    scale = xp.where(small, 2.0 / xp.where(small, w, xp.ones_like(w)), 2.0 * xp.atan2(n, w) / n)
+    # 2 atan(x) / x with x = |v| / w, by its series 1 - x^2 / 3 (next term x^4 / 5) for small x
+    w_safe = xp.where(small, w, xp.ones_like(w))
+    series = (2.0 / w_safe) * (1.0 - n2 / (3.0 * w_safe * w_safe))
+    scale = xp.where(small, series, 2.0 * xp.atan2(n, w) / n)
     return scale[..., None] * v
 
 
@@ -205,7 +211,9 @@ def euler_to_rotmat(e):
     e = _asarray(e)
     xp = _xp(e)
     return (
-        _elementary(-e[..., 0], 0, xp) @ _elementary(-e[..., 1], 1, xp) @ _elementary(-e[..., 2], 2, xp)
+        _elementary(-e[..., 0], 0, xp)
+        @ _elementary(-e[..., 1], 1, xp)
+        @ _elementary(-e[..., 2], 2, xp)
     )
 
 

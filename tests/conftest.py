@@ -1,0 +1,80 @@
+"""Shared fixtures: an isolated parse cache, the real data (when H36M_ROOT names it) and
+small recording files written on the fly."""
+
+from __future__ import annotations
+
+import gzip
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+
+@pytest.fixture(autouse=True, scope="session")
+def isolated_cache(tmp_path_factory) -> Path:
+    """Point ``SCRNN_CACHE`` at a fresh folder for the whole run: the tests never write to
+    (or read stale entries from) the user's cache. One folder per run, so the real data
+    is parsed once and then served from it."""
+    folder = tmp_path_factory.mktemp("scrnn-cache")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("SCRNN_CACHE", str(folder))
+        yield folder
+
+
+@pytest.fixture(scope="session")
+def h36m_root() -> Path:
+    """The real Human3.6M folder ``.../h3.6m/dataset``, or skip when H36M_ROOT is unset
+    or does not name a folder."""
+    value = os.environ.get("H36M_ROOT")
+    if not value:
+        pytest.skip("H36M_ROOT is not set")
+    root = Path(value)
+    if not root.is_dir():
+        pytest.skip(f"H36M_ROOT={value} is not a folder")
+    return root
+
+
+@pytest.fixture(scope="session")
+def expected_dir(h36m_root: Path) -> Path:
+    """The reference scores beside the data: ``H36M_ROOT/../../expected``."""
+    folder = h36m_root.parent.parent / "expected"
+    if not folder.is_dir():
+        pytest.skip(f"no reference scores at {folder}")
+    return folder
+
+
+@pytest.fixture(scope="session")
+def h36m_dataset(h36m_root: Path):
+    """The real data, read without the cache: a cached copy of the training subjects
+    would put some 300 MB of .npy files in the temporary folder of every run."""
+    from data_tools.h36m import H36MDataset
+
+    return H36MDataset(h36m_root, use_cache=False)
+
+
+def format_frames(frames: np.ndarray) -> bytes:
+    """Frames [N, C] as the release writes them: 7 decimals, commas, one line each."""
+    return b"".join((",".join(f"{v:.7f}" for v in row) + "\n").encode() for row in frames)
+
+
+def write_recording(path: Path, frames: np.ndarray | bytes) -> Path:
+    """Write frames (or raw text) to ``path``; gzip-compressed when it ends in ``.gz``."""
+    text = frames if isinstance(frames, bytes) else format_frames(np.asarray(frames))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if path.suffix == ".gz":
+        path.write_bytes(gzip.compress(text, mtime=0))
+    else:
+        path.write_bytes(text)
+    return path
+
+
+@pytest.fixture(scope="session")
+def write_file():
+    """``write_file(path, frames_or_bytes)``: one recording file (``.txt`` or ``.txt.gz``)."""
+    return write_recording
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    return np.random.default_rng(20240611)
