@@ -110,7 +110,9 @@ def load_windows(
     actions = list(ACTIONS if actions is None else actions)
     scored, unscored = {}, {}
     for action in actions:
-        missing = [f"S{subject}/{action}_{k}" for k in (1, 2) if not dataset.has(subject, action, k)]
+        missing = [
+            f"S{subject}/{action}_{k}" for k in (1, 2) if not dataset.has(subject, action, k)
+        ]
         if missing:
             unscored[action] = (
                 f"missing {', '.join(missing)}; the seeded draws need both sub-sequences"
@@ -123,9 +125,7 @@ def load_windows(
             unscored[action] = str(e)
             continue
         cuts = np.stack([seqs[sub][s : s + N_OBSERVED + N_FUTURE] for sub, s in starts])
-        scored[action] = ActionWindows(
-            action, starts, cuts[:, :N_OBSERVED], cuts[:, N_OBSERVED:]
-        )
+        scored[action] = ActionWindows(action, starts, cuts[:, :N_OBSERVED], cuts[:, N_OBSERVED:])
     return ProtocolWindows(subject, windows, scored, unscored)
 
 
@@ -254,7 +254,13 @@ def score(
             raise DataError(f"unknown metric {m!r}; choose from {tuple(METRICS)}")
     results = {
         m: ProtocolResult(
-            windows.subject, windows.windows, m, horizons_ms, {}, {}, dict(windows.unscored),
+            windows.subject,
+            windows.windows,
+            m,
+            horizons_ms,
+            {},
+            {},
+            dict(windows.unscored),
             name=name,
         )
         for m in metrics

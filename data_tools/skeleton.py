@@ -124,8 +124,9 @@ def joint_indices_32(joint_set: str = "paper17", side_convention: str = "h36m") 
     idx = _JOINT_SETS_32[joint_set]
     if side_convention == "mirrored":
         if not joint_set.startswith("paper17"):
-            raise DataError(f"side_convention 'mirrored' is defined for paper17 sets only, "
-                            f"not {joint_set!r}")
+            raise DataError(
+                f"side_convention 'mirrored' is defined for paper17 sets only, not {joint_set!r}"
+            )
         # swap legs (2-4 <-> 5-7) and arms (12-14 <-> 15-17), paper numbering
         idx = idx[0:1] + idx[4:7] + idx[1:4] + idx[7:11] + idx[14:17] + idx[11:14]
     return idx

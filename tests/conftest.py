@@ -12,6 +12,18 @@ import pytest
 
 
 @pytest.fixture(autouse=True, scope="session")
+def one_thread():
+    """One torch thread: the tests' tensors are tiny, where a second thread only adds
+    contention, and a fixed thread count keeps float results identical run to run."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+@pytest.fixture(autouse=True, scope="session")
 def isolated_cache(tmp_path_factory) -> Path:
     """Point ``SCRNN_CACHE`` at a fresh folder for the whole run: the tests never write to
     (or read stale entries from) the user's cache. One folder per run, so the real data
