@@ -100,14 +100,22 @@ def load_windows(
     actions: Iterable[str] | None = None,
     windows: str = "srnn8",
 ) -> ProtocolWindows:
-    """Cut the seeded windows of ``subject`` for every action (all 15 by default)."""
+    """Cut the seeded windows of ``subject`` for every action.
+
+    By default the actions are those of the 15 that the dataset holds for any subject, so
+    an action recorded for other subjects but missing for ``subject`` is reported
+    unscored (with the reason), while a synthetic set's absent actions are not listed.
+    """
     if windows not in WINDOW_SETS:
         raise DataError(f"unknown windows {windows!r}; choose one of {tuple(WINDOW_SETS)}")
     if subject not in dataset.subjects:
         raise DataError(
             f"{dataset.root}: no folder S{subject} (subjects present: {dataset.subjects})"
         )
-    actions = list(ACTIONS if actions is None else actions)
+    if actions is None:
+        present = set(dataset.actions())
+        actions = [a for a in ACTIONS if a in present]
+    actions = list(actions)
     scored, unscored = {}, {}
     for action in actions:
         missing = [
@@ -322,6 +330,7 @@ def results_table(
             cells = [fmt(avg.get(ms)) for ms in horizons]
             lines.append(f"| **average ({n_act})** | {name} | " + " | ".join(cells) + " |")
     unscored = {a: why for r in results.values() for a, why in r.unscored.items()}
-    for a, why in unscored.items():
-        lines.append(f"\nunscored: {a}: {why}")
+    if unscored:
+        lines.append("")
+        lines += [f"unscored: {a}: {why}" for a, why in unscored.items()]
     return "\n".join(lines)

@@ -82,11 +82,11 @@ class SAGRUCell(nn.Module):
         if ga is not None:
             zr = zr + ga[:, : 2 * H]
         z, r = torch.sigmoid(zr).chunk(2, dim=-1)
-        c_pre = gx[:, 2 * H :] + self.W_ch(r * h)
+        c_in = gx[:, 2 * H :]
         if ga is not None and self.context_in_candidate:
-            c_pre = c_pre + ga[:, 2 * H :]
-        c = torch.tanh(c_pre)
-        return (1 - z) * h + z * c
+            c_in = c_in + ga[:, 2 * H :]
+        c = torch.tanh(torch.addmm(c_in, r * h, self.W_ch.weight.T))
+        return torch.lerp(h, c, z)  # (1 - z) * h + z * c
 
     def forward(self, x, h, h_a=None):
         """Eq. 8-11 in one call: ``x`` [B, d], ``h`` [B, H], ``h_a`` [B, d] or None."""
@@ -252,7 +252,7 @@ class SpatialGRU(nn.Module):
         zr = torch.sigmoid(pre_k[:, :2] + self.W_q(Q, j, columns))  # [B, 2, 3, T1]
         Z, R = zr[:, 0], zr[:, 1]
         C = torch.tanh(pre_k[:, 2] + self.W_cq(R * Q, j, columns)[:, 0])
-        return (1 - Z) * Q + Z * C
+        return torch.lerp(Q, C, Z)  # (1 - Z) * Q + Z * C
 
     def walk(
         self,
@@ -260,8 +260,16 @@ class SpatialGRU(nn.Module):
         order: tuple[int, ...],
         Q0: torch.Tensor,  # [B, 3, T1]
         columns: slice | None = None,
+        fast: bool = False,
     ) -> torch.Tensor:
-        """Run the walk; returns the state after every step: [S, B, 3, T1]."""
+        """Run the walk; returns the state after every step: [S, B, 3, T1].
+
+        ``fast``: under the shared "flatten" reading, run the same equations through
+        :class:`~scrnn_lite.fast_walk.FlatWalk` (hand-written backward, weight gradients
+        computed once per walk); otherwise step by step under autograd.
+        """
+        if fast and self.reading == "flatten" and not self.per_joint:
+            return self._fast_walk(pre, order, Q0)
         pre_joint = pre.unbind(1)  # one view per joint: cheaper backward than pre[:, k]
         states = []
         Q = Q0
@@ -269,6 +277,20 @@ class SpatialGRU(nn.Module):
             Q = self.step(pre_joint[k], Q, k, columns)
             states.append(Q)
         return torch.stack(states)
+
+
+    def _fast_walk(self, pre, order, Q0):
+        from .fast_walk import FlatWalk
+
+        B, K, _, _, T1 = pre.shape
+        n = 3 * T1
+        pre_zr = pre[:, :, :2].reshape(B, K, 2 * n)  # [B, K, 2n]  z and r gates
+        pre_c = pre[:, :, 2].reshape(B, K, n)  # [B, K, n]  candidate
+        W_q = self.W_q.weight.reshape(2 * n, n).T  # [n, 2n]  [W_zq; W_rq]^T
+        W_c = self.W_cq.weight.reshape(n, n).T  # [n, n]
+        steps = torch.as_tensor(order, device=pre.device)
+        states = FlatWalk.apply(pre_zr, pre_c, Q0.reshape(B, n), W_q, W_c, steps)
+        return states.reshape(len(order), B, 3, T1)
 
 
 def visit_readout_index(order: tuple[int, ...], n_joints: int, how: str) -> list[list[int]]:
@@ -300,15 +322,14 @@ class SpatialConfidenceGate(nn.Module):
         super().__init__()
         self.W_fh = nn.Linear(d, d)  # bias b_h
         self.W_fm = nn.Linear(d, d)  # bias b_m
-        log_rho = torch.tensor(math.log(rho))
-        if learnable:
-            self.log_rho = nn.Parameter(log_rho)  # rho = exp(log_rho) stays positive
-        else:
-            self.register_buffer("log_rho", log_rho)
+        self.learnable = learnable
+        self.fixed_rho = rho  # a Python float: exact in any dtype
+        if learnable:  # one learned positive scalar: rho = exp(log_rho)
+            self.log_rho = nn.Parameter(torch.tensor(math.log(rho)))
 
     @property
-    def rho(self) -> torch.Tensor:
-        return self.log_rho.exp()
+    def rho(self) -> torch.Tensor | float:
+        return self.log_rho.exp() if self.learnable else self.fixed_rho
 
     def forward(self, h_joint: torch.Tensor, m_joint: torch.Tensor) -> torch.Tensor:
         """``gamma`` [B, d] from ``h^joint`` [B, d] and ``m^joint`` [B, d]."""

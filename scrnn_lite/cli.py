@@ -27,11 +27,20 @@ def _csv_ints(text: str) -> tuple[int, ...]:
     try:
         return tuple(int(v) for v in text.split(",") if v.strip())
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}")
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated integers, got {text!r}"
+        ) from None
 
 
 def _csv_strs(text: str) -> tuple[str, ...]:
     return tuple(v.strip() for v in text.split(",") if v.strip())
+
+
+def _windows_name(text: str) -> str:
+    name = {"8": "srnn8", "256": "srnn256"}.get(text, text)
+    if name not in ("srnn8", "srnn256"):
+        raise argparse.ArgumentTypeError(f"expected srnn8 or srnn256 (or 256), got {text!r}")
+    return name
 
 
 def _parse_value(text: str):
@@ -42,7 +51,8 @@ def _parse_value(text: str):
 
 
 def apply_settings(run, settings: list[str]):
-    """``--set key=value``: ``model.key`` / ``train.key``, or a bare key of either."""
+    """``--set key=value``: ``model.key`` / ``train.key``, or a bare key of either (a bare
+    key of both, ``n_observed``, sets both: they must agree)."""
     from .config import ModelConfig, TrainConfig
 
     model_keys = {f.name for f in dataclasses.fields(ModelConfig)}
@@ -54,7 +64,9 @@ def apply_settings(run, settings: list[str]):
         key, value = item.split("=", 1)
         value = _parse_value(value)
         section, _, name = key.rpartition(".")
-        if section == "model" or (not section and name in model_keys and name not in train_keys):
+        if not section and name in model_keys and name in train_keys:
+            model_changes[name] = train_changes[name] = value
+        elif section == "model" or (not section and name in model_keys):
             if name not in model_keys:
                 raise ConfigError(f"--set {key}: unknown model key; known: {sorted(model_keys)}")
             model_changes[name] = value
@@ -96,11 +108,12 @@ def build_run_config(args):
         model_changes["joint_order"] = args.order
     if args.hidden_size:
         model_changes["hidden_size"] = args.hidden_size
-    for flag, key in [("data", "data"), ("iterations", "iterations"), ("batch_size", "batch_size"),
-                      ("horizon", "n_future"), ("subjects", "training_subjects"),
-                      ("actions", "actions"), ("device", "device"), ("seed", "seed"),
-                      ("learning_rate", "learning_rate"), ("optimizer", "optimizer"),
-                      ("objective", "objective"), ("validate_every", "validate_every")]:  # fmt: skip
+    flags = [("data", "data"), ("iterations", "iterations"), ("batch_size", "batch_size"),
+             ("horizon", "n_future"), ("subjects", "training_subjects"),
+             ("actions", "actions"), ("device", "device"), ("seed", "seed"),
+             ("learning_rate", "learning_rate"), ("optimizer", "optimizer"),
+             ("objective", "objective"), ("validate_every", "validate_every")]  # fmt: skip
+    for flag, key in flags:
         v = getattr(args, flag, None)
         if v is not None:
             train_changes[key] = v
@@ -310,8 +323,12 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--seed", type=int)
     t.add_argument("--device", choices=CHOICES["device"])
     t.add_argument("--config", help="a run config JSON (e.g. a run folder's config.json)")
-    t.add_argument("--set", action="append", metavar="KEY=VALUE",
-                   help="any config key, e.g. --set model.spatial_weights=left3x3")
+    t.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="any config key, e.g. --set model.spatial_weights=left3x3",
+    )
     t.add_argument("--out", help="run folder (default: runs/<model>-...)")
     t.add_argument("--resume", metavar="RUN_DIR", help="continue a run from its last checkpoint")
     t.add_argument("--quiet", action="store_true")
@@ -319,14 +336,24 @@ def build_parser() -> argparse.ArgumentParser:
 
     def add_model_data(q, multiple=False):
         if multiple:
-            q.add_argument("--model", action="append", required=True,
-                           help="zero-velocity, a run folder or a checkpoint (repeatable)")
+            q.add_argument(
+                "--model",
+                action="append",
+                required=True,
+                help="zero-velocity, a run folder or a checkpoint (repeatable)",
+            )
         else:
-            q.add_argument("--model", required=True,
-                           help="zero-velocity, a run folder or a checkpoint")
+            q.add_argument(
+                "--model", required=True, help="zero-velocity, a run folder or a checkpoint"
+            )
         q.add_argument("--data", required=True, help="dataset root, or 'synthetic'")
         q.add_argument("--subject", type=int, default=5, help="test subject (default 5)")
-        q.add_argument("--windows", default="srnn8", choices=CHOICES["windows"])
+        q.add_argument(
+            "--windows",
+            default="srnn8",
+            type=_windows_name,
+            help="srnn8 (the paper's 8 seeded windows) or srnn256 (alias 256)",
+        )
         q.add_argument("--device", default="auto", choices=CHOICES["device"])
 
     e = sub.add_parser("evaluate", help="score a predictor with the protocol")
@@ -337,8 +364,10 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--compare", choices=["paper"], help="print the paper's rows beside")
     e.set_defaults(func=cmd_evaluate)
 
-    for name, func, helptext in [("predict", cmd_predict, "write predictions to an npz file"),
-                                 ("animate", cmd_animate, "render a Fig. 5 style animation")]:
+    for name, func, helptext in [
+        ("predict", cmd_predict, "write predictions to an npz file"),
+        ("animate", cmd_animate, "render a Fig. 5 style animation"),
+    ]:
         q = sub.add_parser(name, help=helptext)
         add_model_data(q, multiple=name == "animate")
         q.add_argument("--action", default="walking")

@@ -240,7 +240,7 @@ def confidence_gate(model, h_joint: Tensor, m_joint: Tensor) -> Tensor:
     g = model.gate
     f_h = torch.tanh(_mv(g.W_fh.weight, h_joint) + g.W_fh.bias)
     f_m = torch.tanh(_mv(g.W_fm.weight, m_joint) + g.W_fm.bias)
-    rho = g.log_rho.exp()  # rho > 0, stored as its log (a buffer when fixed)
+    rho = g.log_rho.exp() if model.config.rho_learnable else model.config.rho  # rho > 0
     return torch.exp(-rho * (f_h - f_m) ** 2)
 
 

@@ -195,11 +195,13 @@ class SCRNN(nn.Module):
         """Normalised frames [B, T, 99] -> predictions [B, horizon, 99].
 
         ``teacher`` [B, horizon, 99]: ground-truth future frames fed to the decoder
-        instead of its own predictions (``decoder_feed = "ground_truth"``, training only).
+        instead of its own predictions when ``decoder_feed = "ground_truth"`` (training
+        only; ignored under "prediction").
         With ``return_attention`` also returns an :class:`AttentionRecord`.
         """
         F = self.mapping.select(observed)  # [B, T, d]: row j is the paper's F(:, j)
-        teacher_pose = self.mapping.select(teacher) if teacher is not None else None
+        feed_truth = teacher is not None and self.config.decoder_feed == "ground_truth"
+        teacher_pose = self.mapping.select(teacher) if feed_truth else None
         poses, record = self.forward_pose(F, horizon, teacher_pose, return_attention)
         out = self.mapping.expand(poses, observed)
         return (out, record) if return_attention else out
@@ -272,7 +274,7 @@ class SCRNN(nn.Module):
                 m_terms = m_obs_terms + sgru.W_m.last_column(p_joints)
             pre = sgru.input_terms(m_terms, O, cols)
             Q0 = Q_carry if Q_carry is not None else p.new_zeros(B, 3, T1)
-            states = sgru.walk(pre, self.order, Q0, cols)  # [S, B, 3, T1]
+            states = sgru.walk(pre, self.order, Q0, cols, self.config.fast_path)  # [S, B, 3, T1]
             if self.config.q0_policy == "carry":
                 Q_carry = states[-1]
             # 8. output with the spatial confidence gate (Eq. 21-22)

@@ -274,12 +274,14 @@ def test_gamma_lies_in_its_range(rho):
 
 @pytest.mark.parametrize("learnable", [False, True])
 def test_rho_is_the_configured_value(learnable):
-    """Eq. 22's rho starts at config.rho, fixed (a buffer) or learned (a parameter)."""
+    """Eq. 22's rho starts at config.rho, fixed (exactly) or learned (a parameter)."""
     model = _model(_config(rho=0.3, rho_learnable=learnable))
     is_param = any(n == "gate.log_rho" for n, _ in model.named_parameters())
     assert is_param == learnable
-    # stored as a float32 log at build time, so exact only to float32 rounding
-    torch.testing.assert_close(model.gate.rho, torch.tensor(0.3, dtype=DTYPE), rtol=1e-7, atol=0)
+    if learnable:  # a float32 log at build time, then .double(): float32 rounding
+        assert model.gate.rho.item() == pytest.approx(0.3, rel=1e-7)
+    else:
+        assert model.gate.rho == 0.3
 
 
 def test_literal_hidden_reading_has_pose_sized_state_and_bounded_output():

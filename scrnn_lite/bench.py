@@ -1,0 +1,244 @@
+"""``scrnn bench``: how fast SC-RNN trains and predicts, beside the Res-GRU it extends.
+
+For each named config it measures, in one run on the machine it runs on:
+
+- the training step (forward, backward, SGD step; median over repeats after a warm-up)
+  of SC-RNN and of Res-GRU at the same hidden size, batch and lengths, and their ratio;
+- the latency of predicting one sequence 1 s (25 frames) ahead, median, for both;
+- for ``paper``: the same training step of the loop-by-loop oracle, and the speed-up;
+- the FLOPs of one SC-RNN training step (``torch.utils.flop_counter``) and the achieved
+  GFLOP/s, beside a plain matmul of the recurrent core's shape (the hardware's pace);
+- on a GPU: steps per second at batch 32 and at the largest batch that fits.
+
+Configs: ``paper`` (hidden 1024, batch 32, T = 50, T' = 25, 17 joints, traveling order,
+the reading notes' defaults) and ``workshop`` (hidden 256, batch 32, T = 50, T' = 10).
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import statistics
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from . import __version__
+from .config import model_config
+from .registry import build_model
+
+LATENCY_FRAMES = 25  # 1 s at 25 Hz
+
+
+@dataclass(frozen=True)
+class BenchConfig:
+    name: str
+    hidden_size: int
+    batch_size: int
+    n_observed: int
+    n_future: int
+    joint_order: str = "traveling"
+
+
+BENCH_CONFIGS = {
+    "paper": BenchConfig("paper", 1024, 32, 50, 25),
+    "workshop": BenchConfig("workshop", 256, 32, 50, 10),
+}
+
+
+def _sync(device: torch.device) -> None:
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+def median_time(fn: Callable[[], None], repeats: int, warmup: int, device) -> tuple[float, list]:
+    """Median wall time of ``fn`` (seconds) after ``warmup`` calls, and all the times."""
+    for _ in range(warmup):
+        fn()
+    _sync(device)
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        _sync(device)
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times), times
+
+
+def make_batch(cfg: BenchConfig, batch: int, device, seed: int = 0) -> torch.Tensor:
+    """Smooth random normalised frames [B, T + T', 99] (the step time does not depend on
+    the values, but smooth inputs keep the attention softmaxes away from edge cases)."""
+    g = torch.Generator().manual_seed(seed)
+    steps = torch.randn(batch, cfg.n_observed + cfg.n_future, 99, generator=g) * 0.1
+    return steps.cumsum(1).to(device)
+
+
+def training_step_fn(model, batch, cfg: BenchConfig, forward=None):
+    """A closure doing one SGD training step (MSE on the model's loss dims)."""
+    opt = torch.optim.SGD(model.parameters(), lr=1e-5, momentum=0.9)
+    observed, future = batch[:, : cfg.n_observed], batch[:, cfg.n_observed :]
+    cols = model.mapping.loss_columns
+    fwd = forward or (lambda x, n: model(x, n))
+
+    def step():
+        opt.zero_grad(set_to_none=True)
+        pred = fwd(observed, cfg.n_future)
+        loss = ((pred[..., cols] - future[..., cols]) ** 2).mean()
+        loss.backward()
+        opt.step()
+
+    return step
+
+
+def latency_fn(model, cfg: BenchConfig, device):
+    x = make_batch(cfg, 1, device)[:, : cfg.n_observed]
+
+    @torch.no_grad()
+    def predict():
+        model(x, LATENCY_FRAMES)
+
+    return predict
+
+
+def count_flops(step: Callable[[], None]) -> int:
+    from torch.utils.flop_counter import FlopCounterMode
+
+    with FlopCounterMode(display=False) as counter:
+        step()
+    return int(counter.get_total_flops())
+
+
+def matmul_gflops(batch: int, hidden: int, device, repeats: int = 20) -> float:
+    """Achieved GFLOP/s of ``[B, H] @ [H, 3H]``: the GRU core's matmul, alone."""
+    a = torch.randn(batch, hidden, device=device)
+    w = torch.randn(hidden, 3 * hidden, device=device)
+    n_inner = 50
+
+    def fn():
+        for _ in range(n_inner):
+            a @ w
+
+    t, _ = median_time(fn, repeats, 3, device)
+    return 2 * batch * hidden * 3 * hidden * n_inner / t / 1e9
+
+
+def bench_config(cfg: BenchConfig, device, repeats: int, with_oracle: bool, log) -> dict:
+    torch.manual_seed(0)
+    models = {
+        "scrnn": build_model(model_config("scrnn", hidden_size=cfg.hidden_size,
+                                          n_observed=cfg.n_observed,
+                                          joint_order=cfg.joint_order)).to(device),
+        "resgru": build_model(model_config("resgru", hidden_size=cfg.hidden_size,
+                                           n_observed=cfg.n_observed)).to(device),
+    }  # fmt: skip
+    batch = make_batch(cfg, cfg.batch_size, device)
+    out: dict = {"config": cfg.__dict__}
+    for name, model in models.items():
+        model.train()
+        t, times = median_time(training_step_fn(model, batch, cfg), repeats, 2, device)
+        model.eval()
+        lat, lat_times = median_time(latency_fn(model, cfg, device), max(repeats, 10), 3, device)
+        out[name] = {
+            "train_step_s": t,
+            "train_step_times_s": times,
+            "latency_ms": lat * 1e3,
+            "parameters": sum(p.numel() for p in model.parameters()),
+        }
+        log(f"  {name:7s} train step {t * 1e3:8.1f} ms   latency (1 s ahead) {lat * 1e3:6.1f} ms")
+    out["vs_resgru"] = out["scrnn"]["train_step_s"] / out["resgru"]["train_step_s"]
+    out["latency_vs_resgru"] = out["scrnn"]["latency_ms"] / out["resgru"]["latency_ms"]
+    flops = count_flops(training_step_fn(models["scrnn"], batch, cfg))
+    out["scrnn"]["train_step_gflop"] = flops / 1e9
+    out["scrnn"]["achieved_gflops"] = flops / out["scrnn"]["train_step_s"] / 1e9
+    out["matmul_gflops"] = matmul_gflops(cfg.batch_size, cfg.hidden_size, device)
+    log(f"  SC-RNN / Res-GRU: train step {out['vs_resgru']:.2f}x, latency "
+        f"{out['latency_vs_resgru']:.2f}x; SC-RNN step {flops / 1e9:.1f} GFLOP at "
+        f"{out['scrnn']['achieved_gflops']:.1f} GFLOP/s (plain [B,H]x[H,3H] matmul: "
+        f"{out['matmul_gflops']:.1f} GFLOP/s)")  # fmt: skip
+    if with_oracle:
+        from .oracle import oracle_forward
+
+        model = models["scrnn"]
+        model.train()
+
+        def fwd(x, n):
+            F = model.mapping.select(x)
+            poses, _ = oracle_forward(model, F, n)
+            return model.mapping.expand(poses, x)
+
+        t, times = median_time(training_step_fn(model, batch, cfg, fwd), 1, 0, device)
+        out["oracle"] = {"train_step_s": t}
+        out["speedup"] = t / out["scrnn"]["train_step_s"]
+        log(f"  oracle  train step {t * 1e3:8.1f} ms   speed-up of SC-RNN: {out['speedup']:.1f}x")
+    if device.type == "cuda":
+        out["gpu"] = gpu_throughput(models["scrnn"], cfg, device)
+    return out
+
+
+def gpu_throughput(model, cfg: BenchConfig, device) -> dict:
+    """Training steps per second at batch 32 and at the largest batch that fits."""
+    res = {}
+    batch = cfg.batch_size
+    largest = None
+    while batch <= 65536:
+        try:
+            step = training_step_fn(model, make_batch(cfg, batch, device), cfg)
+            t, _ = median_time(step, 3, 1, device)
+            res[str(batch)] = {"steps_per_s": 1 / t, "sequences_per_s": batch / t}
+            largest = batch
+            batch *= 2
+        except torch.OutOfMemoryError:
+            torch.cuda.empty_cache()
+            break
+    return {"by_batch": res, "largest_batch": largest,
+            "steps_per_s_batch32": res.get(str(cfg.batch_size), {}).get("steps_per_s")}
+
+
+def environment(device) -> dict:
+    env = {
+        "library_version": __version__,
+        "torch": torch.__version__,
+        "numpy": np.__version__,
+        "python": platform.python_version(),
+        "machine": platform.machine(),
+        "device": str(device),
+        "threads": torch.get_num_threads(),
+    }
+    if device.type == "cuda":
+        env["gpu"] = torch.cuda.get_device_name(device)
+    return env
+
+
+def run_bench(
+    json_path: str | None = None,
+    device: str = "cpu",
+    configs=("workshop", "paper"),
+    repeats: int = 5,
+    log=print,
+) -> dict:
+    """Run the benchmark, print it, and (optionally) write the JSON."""
+    dev = torch.device(device)
+    env = environment(dev)
+    log("scrnn bench: " + ", ".join(f"{k} {v}" for k, v in env.items()))
+    report: dict = {"environment": env, "configs": {}}
+    for name in configs:
+        cfg = BENCH_CONFIGS[name]
+        log(f"{name}: hidden {cfg.hidden_size}, batch {cfg.batch_size}, T {cfg.n_observed}, "
+            f"T' {cfg.n_future}, {cfg.joint_order} order")  # fmt: skip
+        report["configs"][name] = bench_config(cfg, dev, repeats, name == "paper", log)
+    paper, workshop = report["configs"].get("paper"), report["configs"].get("workshop")
+    if paper:
+        report["speedup"] = paper.get("speedup")
+        report["latency_ms"] = paper["scrnn"]["latency_ms"]
+        report["vs_resgru"] = paper["vs_resgru"]
+    if workshop:
+        report["latency_ms_workshop"] = workshop["scrnn"]["latency_ms"]
+        report["vs_resgru_workshop"] = workshop["vs_resgru"]
+    if json_path:
+        with open(json_path, "w") as f:
+            json.dump(report, f, indent=1)
+        log(f"wrote {json_path}")
+    return report

@@ -1,0 +1,130 @@
+"""``scrnn demo``: the kit's main job on a fresh machine, no data needed.
+
+Generates seeded synthetic motion, trains SC-RNN and Res-GRU briefly on the CPU (the
+"workshop" size: hidden 256, T = 50, T' = 10), scores both with the protocol beside
+zero-velocity on the synthetic test subject 5, prints the table in the paper's layout,
+and writes to the output folder:
+
+- ``results.md`` / ``results.json``: the table and the numbers;
+- ``errors.png``: error against prediction time, the three predictors;
+- ``attention.png``: SC-RNN's skeleton and joint attention and its gate on a walking window;
+- ``walking.gif``: observed, ground-truth and predicted skeletons side by side (Fig. 5);
+- ``runs/scrnn``, ``runs/resgru``: the two run folders (checkpoints, logs, loss curves).
+
+The short schedule uses Adam (lr 1e-3) instead of the paper's SGD so that a few hundred
+steps learn something; everything else is the reading notes' defaults.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from data_tools import protocol
+from data_tools.dataset import synthetic_dataset
+
+from .config import RunConfig, TrainConfig, model_config
+from .evaluate import evaluate, load_run, results_json, zero_velocity_predictor
+
+DEMO_HIDDEN = 256
+DEMO_ITERATIONS = 400
+TEST_SUBJECT = 5
+
+
+def demo_runs(iterations: int, seed: int) -> dict[str, RunConfig]:
+    train = TrainConfig(
+        data="synthetic", synthetic_seed=seed, seed=seed, n_future=10, iterations=iterations,
+        optimizer="adam", learning_rate=1e-3, lr_decay_every=max(1, iterations // 2),
+        validate_every=max(1, iterations // 4), checkpoint_every=max(1, iterations // 4),
+        log_every=10,
+    )  # fmt: skip
+    return {
+        "SC-RNN": RunConfig(model_config("scrnn", hidden_size=DEMO_HIDDEN), train),
+        "Res-GRU": RunConfig(model_config("resgru", hidden_size=DEMO_HIDDEN), train),
+    }
+
+
+def run_demo(out: Path, iterations: int | None = None, seed: int = 0, progress: bool = True):
+    """Run the demo into ``out``; returns the Euler results by predictor name."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .train import train
+    from .viz import (
+        animate_prediction,
+        plot_error_curves,
+        plot_gamma,
+        plot_joint_attention,
+        plot_skeleton_attention,
+    )
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    iterations = iterations or DEMO_ITERATIONS
+    t0 = time.perf_counter()
+    say = print if progress else (lambda *a, **k: None)
+    data = synthetic_dataset(seed)
+    say(f"synthetic motion: subjects {data.subjects}, actions {data.actions()} (seed {seed})")
+    windows = protocol.load_windows(data, TEST_SUBJECT)
+    hz = protocol.SHORT_TERM_MS
+    results = {"zero-velocity": evaluate(zero_velocity_predictor(), data, horizons_ms=hz,
+                                         name="zero-velocity", protocol_windows=windows)}
+    predictors = {}
+    for name, run in demo_runs(iterations, seed).items():
+        say(f"\ntraining {name} for {iterations} steps (hidden {DEMO_HIDDEN}, batch "
+            f"{run.train.batch_size}, T {run.train.n_observed}, T' {run.train.n_future})")
+        run_dir = out / "runs" / run.model.model
+        train(run, run_dir, progress=progress, dataset=data)
+        predictors[name] = load_run(run_dir).predictor()
+        results[name] = evaluate(predictors[name], data, horizons_ms=hz, name=name,
+                                 protocol_windows=windows)  # fmt: skip
+
+    euler = {name: r["euler"] for name, r in results.items()}
+    table = protocol.results_table(euler)
+    mpjpe = protocol.results_table({name: r["mpjpe_mm"] for name, r in results.items()}, 1)
+    say("\n" + table + "\n\n" + mpjpe)
+    (out / "results.md").write_text(table + "\n\n" + mpjpe + "\n")
+    (out / "results.json").write_text(
+        json.dumps({name: results_json(r) for name, r in results.items()}, indent=1)
+    )
+
+    ax = plot_error_curves(euler)
+    ax.figure.savefig(out / "errors.png", dpi=100, bbox_inches="tight")
+    plt.close(ax.figure)
+
+    walking = windows.actions["walking"]
+    scrnn = predictors["SC-RNN"]
+    _, records = scrnn.predict(walking.observed[:1], 10, return_attention=True)
+    rec = records[0]
+    fig, axes = plt.subplots(1, 3, figsize=(16, 4.5))
+    plot_skeleton_attention(rec.alpha_skel[0].numpy(), ax=axes[0])
+    plot_joint_attention(rec.alpha_joint[0].mean(0).numpy(), ax=axes[1])
+    plot_gamma(rec.gamma[0].numpy(), ax=axes[2])
+    axes[1].set_title("joint attention (mean over the 10 steps)")
+    fig.savefig(out / "attention.png", dpi=100, bbox_inches="tight")
+    plt.close(fig)
+
+    obs, fut = walking.observed[0], walking.future[0, :25]
+    preds = {name: p(obs[None], 25)[0] for name, p in
+             [("zero-velocity", zero_velocity_predictor()), *predictors.items()]}  # fmt: skip
+    animate_prediction(obs, fut, preds, path=out / "walking.gif", every=2)
+
+    zv = euler["zero-velocity"].actions["walking"][400]
+    sc = euler["SC-RNN"].actions["walking"][400]
+    verdict = "beats" if sc < zv else "does not beat"
+    say(f"\nSC-RNN {verdict} zero-velocity on synthetic walking at 400 ms: {sc:.3f} vs "
+        f"{zv:.3f} rad (subject {TEST_SUBJECT}, 8 windows).")
+    say(f"wrote {out}/: results.md, results.json, errors.png, attention.png, walking.gif, "
+        f"runs/ ({time.perf_counter() - t0:.0f} s)")
+    return euler
+
+
+def main_verdict(euler) -> bool:
+    """True when SC-RNN beats zero-velocity on walking at 400 ms (the demo's claim)."""
+    return bool(np.less(euler["SC-RNN"].actions["walking"][400],
+                        euler["zero-velocity"].actions["walking"][400]))  # fmt: skip
