@@ -193,8 +193,11 @@ def gpu_throughput(model, cfg: BenchConfig, device) -> dict:
         except torch.OutOfMemoryError:
             torch.cuda.empty_cache()
             break
-    return {"by_batch": res, "largest_batch": largest,
-            "steps_per_s_batch32": res.get(str(cfg.batch_size), {}).get("steps_per_s")}
+    return {
+        "by_batch": res,
+        "largest_batch": largest,
+        "steps_per_s_batch32": res.get(str(cfg.batch_size), {}).get("steps_per_s"),
+    }
 
 
 def environment(device) -> dict:

@@ -278,7 +278,6 @@ class SpatialGRU(nn.Module):
             states.append(Q)
         return torch.stack(states)
 
-
     def _fast_walk(self, pre, order, Q0):
         from .fast_walk import FlatWalk
 

@@ -72,12 +72,21 @@ def run_demo(out: Path, iterations: int | None = None, seed: int = 0, progress: 
     say(f"synthetic motion: subjects {data.subjects}, actions {data.actions()} (seed {seed})")
     windows = protocol.load_windows(data, TEST_SUBJECT)
     hz = protocol.SHORT_TERM_MS
-    results = {"zero-velocity": evaluate(zero_velocity_predictor(), data, horizons_ms=hz,
-                                         name="zero-velocity", protocol_windows=windows)}
+    results = {
+        "zero-velocity": evaluate(
+            zero_velocity_predictor(),
+            data,
+            horizons_ms=hz,
+            name="zero-velocity",
+            protocol_windows=windows,
+        )
+    }
     predictors = {}
     for name, run in demo_runs(iterations, seed).items():
-        say(f"\ntraining {name} for {iterations} steps (hidden {DEMO_HIDDEN}, batch "
-            f"{run.train.batch_size}, T {run.train.n_observed}, T' {run.train.n_future})")
+        say(
+            f"\ntraining {name} for {iterations} steps (hidden {DEMO_HIDDEN}, batch "
+            f"{run.train.batch_size}, T {run.train.n_observed}, T' {run.train.n_future})"
+        )
         run_dir = out / "runs" / run.model.model
         train(run, run_dir, progress=progress, dataset=data)
         predictors[name] = load_run(run_dir).predictor()
@@ -117,10 +126,14 @@ def run_demo(out: Path, iterations: int | None = None, seed: int = 0, progress: 
     zv = euler["zero-velocity"].actions["walking"][400]
     sc = euler["SC-RNN"].actions["walking"][400]
     verdict = "beats" if sc < zv else "does not beat"
-    say(f"\nSC-RNN {verdict} zero-velocity on synthetic walking at 400 ms: {sc:.3f} vs "
-        f"{zv:.3f} rad (subject {TEST_SUBJECT}, 8 windows).")
-    say(f"wrote {out}/: results.md, results.json, errors.png, attention.png, walking.gif, "
-        f"runs/ ({time.perf_counter() - t0:.0f} s)")
+    say(
+        f"\nSC-RNN {verdict} zero-velocity on synthetic walking at 400 ms: {sc:.3f} vs "
+        f"{zv:.3f} rad (subject {TEST_SUBJECT}, 8 windows)."
+    )
+    say(
+        f"wrote {out}/: results.md, results.json, errors.png, attention.png, walking.gif, "
+        f"runs/ ({time.perf_counter() - t0:.0f} s)"
+    )
     return euler
 
 
