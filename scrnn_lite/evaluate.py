@@ -90,7 +90,14 @@ class ModelPredictor:
 
     @torch.no_grad()
     def predict(self, observed: np.ndarray, horizon: int, return_attention: bool = False):
-        """Predictions (raw, float64 numpy) and, if asked, the attention records per batch."""
+        """Predictions (raw, float64 numpy) and, if asked, the attention records per batch.
+
+        ``observed`` [W, T_obs, 99] may be longer than the model's ``n_observed``: the
+        model sees the last ``n_observed`` frames."""
+        # a model trained on T observed frames reads the last T of the protocol's 50
+        T = getattr(getattr(self.model, "config", None), "n_observed", None)
+        if T is not None and np.shape(observed)[1] > T:
+            observed = np.asarray(observed)[:, -T:]  # [W, T, 99]
         was_training = self.model.training
         self.model.eval()
         outs, records = [], []
@@ -176,10 +183,15 @@ def evaluate(
     return protocol.score(predictor, w, tuple(horizons_ms), metrics, name=name)
 
 
+# the top-level keys of a protocol result in ``expected/`` (and nothing else)
+RESULT_KEYS = ("subject", "windows", "horizons_ms", "actions", "average", "starts", "unscored")
+
+
 def results_json(results: dict[str, protocol.ProtocolResult]) -> dict:
     """The kit's JSON: the Euler result at the top level (the shape of ``expected/``),
     the MPJPE result under ``"mpjpe_mm"``."""
-    out = results["euler"].to_json() if "euler" in results else {}
+    euler = results["euler"].to_json() if "euler" in results else {}
+    out = {k: euler[k] for k in RESULT_KEYS if k in euler}
     for metric, r in results.items():
         if metric != "euler":
             out[metric] = {k: v for k, v in r.to_json().items() if k in ("actions", "average")}
@@ -215,15 +227,19 @@ def paper_comparison(result: protocol.ProtocolResult, digits: int = 2) -> str:
     ]
 
     def cells(vals):
-        return " | ".join("-" if vals.get(str(ms)) is None else f"{vals[str(ms)]:.{digits}f}"
-                          for ms in hz)
+        return " | ".join(
+            "-" if vals.get(str(ms)) is None else f"{vals[str(ms)]:.{digits}f}" for ms in hz
+        )
 
     measured_name = result.name or "measured"
     paper_row = _PAPER_ROWS.get(measured_name)
     t4_name = paper_row.split(" [")[0] if paper_row else None
     for action, vals in result.actions.items():
-        lines.append(f"| {action} | {measured_name} (measured) | "
-                     + cells({str(k): v for k, v in vals.items()}) + " |")
+        lines.append(
+            f"| {action} | {measured_name} (measured) | "
+            + cells({str(k): v for k, v in vals.items()})
+            + " |"
+        )
         paper_vals = tables["table4"].get(t4_name or "", {}).get(action)
         if paper_vals:
             lines.append(f"| {action} | {t4_name} (paper) | " + cells(paper_vals) + " |")

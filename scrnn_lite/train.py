@@ -222,8 +222,10 @@ class Trainer:
         self.dist = Dist.from_env(self.device)
         if self.dist.world_size > 1 and self.device.type == "cuda":
             self.device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", 0)))
-        self.dataset = dataset if dataset is not None else open_dataset(
-            self.cfg.data, seed=self.cfg.synthetic_seed
+        self.dataset = (
+            dataset
+            if dataset is not None
+            else open_dataset(self.cfg.data, seed=self.cfg.synthetic_seed)
         )
         cfg = self.cfg
         self.length = cfg.n_observed + cfg.n_future
@@ -244,9 +246,7 @@ class Trainer:
             torch.manual_seed(cfg.seed)
             self.model = build_model(run.model, self.stats.used_dims).to(self.device)
         self.trainable = is_trainable(self.model)
-        self.optimizer = (
-            make_optimizer(self.model.parameters(), cfg) if self.trainable else None
-        )
+        self.optimizer = make_optimizer(self.model.parameters(), cfg) if self.trainable else None
         self.np_rng = np.random.default_rng([cfg.seed, self.dist.rank])
         self.noise_gen = torch.Generator().manual_seed(cfg.seed * 1000 + self.dist.rank)
         self.step = 0
@@ -350,16 +350,22 @@ class Trainer:
             g["lr"] = learning_rate(self.step, cfg)
         loss, terms = self.loss_on(batch)
         if not self.dist.all_finite(loss.item()):
+            saved = (
+                f"The last good checkpoint is {self.run_dir / LAST} (step {self._last_saved_step})"
+                if (self.run_dir / LAST).is_file()
+                else "no checkpoint was written yet"
+            )
             raise TrainingStopped(
-                f"the loss became {loss.item()} at step {self.step + 1}; stopped. The last "
-                f"good checkpoint is {self.run_dir / LAST} (step "
-                f"{self._last_saved_step}); lower learning_rate or set grad_clip"
+                f"the loss became {loss.item()} at step {self.step + 1}; stopped. {saved}; "
+                "lower learning_rate or set grad_clip"
             )
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         grad_norm = None
         if cfg.grad_clip is not None:
-            grad_norm = float(torch.nn.utils.clip_grad_norm_(self.model.parameters(), cfg.grad_clip))
+            grad_norm = float(
+                torch.nn.utils.clip_grad_norm_(self.model.parameters(), cfg.grad_clip)
+            )
         self.optimizer.step()
         self.step += 1
         return {**terms, "lr": self.optimizer.param_groups[0]["lr"], "grad_norm": grad_norm}

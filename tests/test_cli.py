@@ -1,0 +1,389 @@
+"""Tests of the ``scrnn`` command, run in-process through ``scrnn_lite.cli.main`` (and
+the installed console script once): what each subcommand writes and prints, and the
+exit status and one-message errors of the mistakes a user can make."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from data_tools import protocol
+from data_tools.dataset import open_dataset
+from scrnn_lite import __version__
+from scrnn_lite.checkpoint import LAST, load_checkpoint
+from scrnn_lite.cli import main
+from scrnn_lite.evaluate import (
+    evaluate,
+    load_run,
+    paper_tables,
+    results_json,
+    zero_velocity_predictor,
+)
+
+FOUNDATION_KEYS = {"subject", "windows", "horizons_ms", "actions", "average", "starts",
+                   "unscored"}  # fmt: skip
+
+# a tiny SC-RNN run of the command line: 16 units, 10 observed and 4 future frames
+TINY = [
+    "--data", "synthetic", "--model", "scrnn", "--hidden-size", "16", "--horizon", "4",
+    "--set", "n_observed=10", "--batch-size", "4", "--subjects", "1,6,7,8,9",
+    "--validation-subject", "11", "--validate-every", "3", "--device", "cpu",
+    "--set", "train.log_every=1", "--set", "train.checkpoint_every=3", "--quiet",
+]  # fmt: skip
+
+
+def run_cli(capsys, *argv) -> tuple[int, str, str]:
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def assert_one_line_error(err: str, command: str, kind: str = "error") -> str:
+    """The error is printed as ``scrnn CMD: error: ...`` without a traceback."""
+    assert "Traceback" not in err
+    assert err.startswith(f"scrnn {command}: {kind}: ")
+    return err
+
+
+@pytest.fixture(scope="module")
+def synthetic():
+    return open_dataset("synthetic")
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    """``scrnn train ... --out DIR`` for 3 steps."""
+    run_dir = tmp_path_factory.mktemp("cli-run") / "run"
+    assert main(["train", *TINY, "--iterations", "3", "--out", str(run_dir)]) == 0
+    return run_dir
+
+
+def log_rows(run_dir: Path) -> list[dict]:
+    return [json.loads(line) for line in (run_dir / "log.jsonl").read_text().splitlines()]
+
+
+# --- version -------------------------------------------------------------------------
+
+
+def test_version_in_process(capsys):
+    with pytest.raises(SystemExit) as stop:
+        main(["--version"])
+    assert stop.value.code == 0
+    assert capsys.readouterr().out.strip() == f"scrnn-kit {__version__}"
+
+
+def test_installed_console_script_prints_the_version():
+    script = Path(sys.executable).parent / "scrnn"
+    if not script.exists():
+        found = shutil.which("scrnn")
+        if found is None:
+            pytest.skip("the scrnn console script is not installed")
+        script = Path(found)
+    done = subprocess.run([str(script), "--version"], capture_output=True, text=True,
+                          timeout=120)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == f"scrnn-kit {__version__}"
+
+
+# --- evaluate ------------------------------------------------------------------------
+
+
+def test_evaluate_writes_the_json_of_the_protocol(capsys, tmp_path, synthetic):
+    out = tmp_path / "zv.json"
+    code, stdout, err = run_cli(capsys, "evaluate", "--model", "zero-velocity", "--data",
+                                "synthetic", "--subject", "5", "--json", out)  # fmt: skip
+    assert code == 0, err
+    got = json.loads(out.read_text())
+    assert set(got) == FOUNDATION_KEYS | {"mpjpe_mm"}
+    want = results_json(evaluate(zero_velocity_predictor(), synthetic, subject=5))
+    assert got == json.loads(json.dumps(want))
+    assert got["subject"] == 5 and got["horizons_ms"] == list(protocol.HORIZONS_MS)
+    assert all(len(s) == 8 for s in got["starts"].values())
+    # the printed tables: Euler angles then MPJPE, a row per action and the average
+    assert "metric euler" in stdout and "metric mpjpe_mm (mm)" in stdout
+    walking = got["actions"]["walking"]
+    assert "| walking | zero-velocity | " + " | ".join(
+        f"{walking[str(ms)]:.2f}" for ms in protocol.HORIZONS_MS
+    ) + " |" in stdout  # fmt: skip
+    assert f"wrote {out}" in stdout
+
+
+def test_evaluate_compare_paper_prints_table_3(capsys):
+    code, stdout, err = run_cli(capsys, "evaluate", "--model", "zero-velocity", "--data",
+                                "synthetic", "--subject", "5", "--horizons", "short",
+                                "--compare", "paper")  # fmt: skip
+    assert code == 0, err
+    tables = paper_tables()
+    assert len(tables["table3"]) == 8
+    for row, vals in tables["table3"].items():
+        cells = " | ".join(f"{vals[str(ms)]:.2f}" for ms in protocol.SHORT_TERM_MS)
+        assert f"| **average** | {row} (paper, Table 3) | {cells} |" in stdout, row
+    zv = tables["zero_velocity_martinez2017"]["walking"]
+    cells = " | ".join(f"{zv[str(ms)]:.2f}" for ms in protocol.SHORT_TERM_MS)
+    assert f"| walking | zero-velocity (Martinez 2017, S5) | {cells} |" in stdout
+    assert "Measured on subject 5 (srnn8); paper: subject 5" in stdout
+
+
+def test_evaluate_of_a_bad_horizon_is_exit_2(capsys):
+    code, _, err = run_cli(capsys, "evaluate", "--model", "zero-velocity", "--data",
+                           "synthetic", "--horizons", "soon")  # fmt: skip
+    assert code == 2
+    assert "--horizons 'soon'" in assert_one_line_error(err, "evaluate")
+
+
+def test_a_missing_data_folder_is_exit_2_naming_the_path(capsys, tmp_path):
+    missing = tmp_path / "no-such-data"
+    code, _, err = run_cli(capsys, "evaluate", "--model", "zero-velocity", "--data", missing)
+    assert code == 2
+    assert str(missing) in assert_one_line_error(err, "evaluate")
+    assert len(err.strip().splitlines()) == 1
+
+
+# --- data ----------------------------------------------------------------------------
+
+
+def test_data_synth_then_check(capsys, tmp_path, synthetic):
+    root = tmp_path / "ROOT"
+    code, stdout, err = run_cli(capsys, "data", "synth", root, "--subjects", "5,11")
+    assert code == 0, err
+    assert sorted(p.name for p in root.iterdir()) == ["S11", "S5"]
+    assert len(list((root / "S5").glob("*.txt"))) == 8  # 4 actions x 2 sub-sequences
+
+    code, stdout, err = run_cli(capsys, "data", "check", root, "--quiet")
+    assert code == 0, err
+    assert "| action | S5 | S11 |" in stdout
+    for action in ("walking", "eating", "discussion", "sittingdown"):
+        assert f"| {action} | 1 2 | 1 2 |" in stdout
+    assert "| smoking | - - | - - |" in stdout
+    assert "16 of 60 recordings present" in stdout
+
+    # the written files hold the motion that --data synthetic generates (7 decimals)
+    out = tmp_path / "zv.json"
+    code, _, err = run_cli(capsys, "evaluate", "--model", "zero-velocity", "--data", root,
+                           "--subject", "5", "--json", out)  # fmt: skip
+    assert code == 0, err
+    got = json.loads(out.read_text())
+    want = results_json(evaluate(zero_velocity_predictor(), synthetic, subject=5))
+    assert got["starts"] == json.loads(json.dumps(want["starts"]))
+    for action, row in want["actions"].items():
+        assert got["actions"][action] == pytest.approx(
+            {str(k): v for k, v in row.items()}, abs=1e-5
+        )
+
+
+# --- train and resume ----------------------------------------------------------------
+
+
+def test_train_writes_a_run_folder(capsys, trained):
+    assert {"config.json", "meta.json", "log.jsonl", "metrics.json", LAST, "best.pt",
+            "loss.png"} <= {p.name for p in trained.iterdir()}  # fmt: skip
+    config = json.loads((trained / "config.json").read_text())
+    assert config["model"]["hidden_size"] == 16
+    assert config["model"]["n_observed"] == config["train"]["n_observed"] == 10
+    assert config["train"]["n_future"] == 4 and config["train"]["iterations"] == 3
+    assert config["train"]["training_subjects"] == [1, 6, 7, 8, 9]
+    assert [r["step"] for r in log_rows(trained) if "loss" in r] == [1, 2, 3]
+
+
+def test_train_resume_continues_exactly(capsys, trained, tmp_path):
+    run_dir = tmp_path / "resumed"
+    shutil.copytree(trained, run_dir)
+    code, stdout, err = run_cli(capsys, "train", "--resume", run_dir, "--iterations", "5",
+                                "--quiet")  # fmt: skip
+    assert code == 0, err
+    assert f"run folder: {run_dir} (step 5, best validation " in stdout
+    assert [r["step"] for r in log_rows(run_dir) if "loss" in r] == [1, 2, 3, 4, 5]
+    assert json.loads((run_dir / "config.json").read_text())["train"]["iterations"] == 5
+
+    straight = tmp_path / "straight"
+    assert main(["train", *TINY, "--iterations", "5", "--out", str(straight)]) == 0
+    capsys.readouterr()
+    got = load_checkpoint(run_dir / LAST)["model"]
+    want = load_checkpoint(straight / LAST)["model"]
+    assert got.keys() == want.keys()
+    assert all(torch.equal(got[k], want[k]) for k in want)
+    strip = [{k: v for k, v in r.items() if k != "elapsed_s"} for r in log_rows(run_dir)]
+    assert strip == [{k: v for k, v in r.items() if k != "elapsed_s"}
+                     for r in log_rows(straight)]  # fmt: skip
+
+
+def test_resume_with_another_config_is_exit_2_naming_the_key(capsys, trained, tmp_path):
+    run_dir = tmp_path / "run"
+    shutil.copytree(trained, run_dir)
+    code, _, err = run_cli(capsys, "train", "--resume", run_dir, "--set",
+                           "model.hidden_size=32", "--quiet")  # fmt: skip
+    assert code == 2
+    assert "model.hidden_size: 16 -> 32" in assert_one_line_error(err, "train")
+    assert load_checkpoint(run_dir / LAST)["step"] == 3  # nothing was overwritten
+
+
+def test_resume_of_a_folder_without_checkpoint_is_exit_2(capsys, tmp_path):
+    code, _, err = run_cli(capsys, "train", "--resume", tmp_path, "--quiet")
+    assert code == 2
+    assert f"--resume {tmp_path}: no last.pt" in assert_one_line_error(err, "train")
+
+
+@pytest.mark.parametrize(
+    "setting, named",
+    [("model.foo=1", "--set model.foo"), ("train.foo=1", "--set train.foo"),
+     ("foo=1", "--set foo"), ("hidden_size", "--set 'hidden_size': expected key=value")],
+)  # fmt: skip
+def test_an_unknown_set_key_is_exit_2_naming_the_key(capsys, tmp_path, setting, named):
+    code, _, err = run_cli(capsys, "train", "--set", setting, "--out", tmp_path / "r")
+    assert code == 2
+    assert named in assert_one_line_error(err, "train")
+    assert not (tmp_path / "r").exists()
+
+
+def test_a_bad_set_value_is_exit_2(capsys, tmp_path):
+    code, _, err = run_cli(capsys, "train", "--set", "model.joint_order=spiral", "--out",
+                           tmp_path / "r")  # fmt: skip
+    assert code == 2
+    assert "joint_order = 'spiral' is not valid" in assert_one_line_error(err, "train")
+
+
+def test_a_nan_loss_is_exit_3_with_one_line(capsys, tmp_path):
+    run_dir = tmp_path / "nan"
+    code, _, err = run_cli(
+        capsys, "train", "--data", "synthetic", "--model", "resgru", "--hidden-size", "16",
+        "--horizon", "4", "--set", "n_observed=10", "--batch-size", "4", "--iterations", "6",
+        "--validation-subject", "-1", "--device", "cpu", "--set", "learning_rate=1e30",
+        "--set", "grad_clip=null", "--set", "checkpoint_every=1", "--quiet",
+        "--out", run_dir,
+    )  # fmt: skip
+    assert code == 3
+    assert_one_line_error(err, "train", kind="stopped")
+    assert len(err.strip().splitlines()) == 1
+    step = load_checkpoint(run_dir / LAST)["step"]
+    assert f"at step {step + 1}; stopped. The last good checkpoint is {run_dir / LAST}" in err
+    ckpt = load_checkpoint(run_dir / LAST)
+    assert all(torch.isfinite(v).all() for v in ckpt["model"].values() if v.is_floating_point())
+
+
+# --- checkpoints a user might hand over ----------------------------------------------
+
+
+class Payload:
+    def __reduce__(self):
+        return print, ("unpickled!",)
+
+
+def test_bad_checkpoints_are_exit_2(capsys, trained, tmp_path):
+    ckpt = torch.load(trained / LAST, weights_only=True)
+    future = tmp_path / "future.pt"
+    torch.save({**ckpt, "format_version": 99}, future)
+    code, _, err = run_cli(capsys, "evaluate", "--model", future, "--data", "synthetic",
+                           "--device", "cpu")  # fmt: skip
+    assert code == 2
+    assert f"{future}: checkpoint format 99" in assert_one_line_error(err, "evaluate")
+
+    evil = tmp_path / "evil.pt"
+    torch.save({**ckpt, "extra": Payload()}, evil)
+    code, out, err = run_cli(capsys, "evaluate", "--model", evil, "--data", "synthetic",
+                             "--device", "cpu")  # fmt: skip
+    assert code == 2
+    assert f"{evil}: not a readable checkpoint" in assert_one_line_error(err, "evaluate")
+    assert "unpickled!" not in out
+
+    code, _, err = run_cli(capsys, "evaluate", "--model", tmp_path / "nothing.pt", "--data",
+                           "synthetic")  # fmt: skip
+    assert code == 2
+    assert "no such checkpoint or run folder" in assert_one_line_error(err, "evaluate")
+
+
+# --- predict and animate -------------------------------------------------------------
+
+
+def test_predict_writes_observed_truth_and_prediction(capsys, trained, tmp_path, synthetic):
+    windows = protocol.load_windows(synthetic, 5, ["walking"]).actions["walking"]
+    out = tmp_path / "pred.npz"
+    code, stdout, err = run_cli(capsys, "predict", "--model", trained, "--data", "synthetic",
+                                "--subject", "5", "--action", "walking", "--window", "0,2",
+                                "--horizon", "6", "--device", "cpu", "--out", out)  # fmt: skip
+    assert code == 0, err
+    with np.load(out) as npz:
+        assert npz["observed"].shape == (2, 50, 99)
+        assert npz["ground_truth"].shape == npz["prediction"].shape == (2, 6, 99)
+        np.testing.assert_array_equal(npz["observed"], windows.observed[[0, 2]])
+        np.testing.assert_array_equal(npz["ground_truth"], windows.future[[0, 2], :6])
+        np.testing.assert_array_equal(npz["starts"], np.array(windows.starts)[[0, 2]])
+        want = load_run(trained).predictor()(windows.observed[[0, 2]], 6)
+        np.testing.assert_array_equal(npz["prediction"], want)
+        assert str(npz["model"]) == "SC-RNN" and int(npz["subject"]) == 5
+    assert f"wrote {out}: 2 window(s) of walking, 6 frames ahead" in stdout
+
+
+def test_predict_every_window_with_zero_velocity(capsys, tmp_path, synthetic):
+    windows = protocol.load_windows(synthetic, 5, ["eating"]).actions["eating"]
+    out = tmp_path / "zv.npz"
+    code, _, err = run_cli(capsys, "predict", "--model", "zero-velocity", "--data",
+                           "synthetic", "--subject", "5", "--action", "eating", "--horizon",
+                           "3", "--out", out)  # fmt: skip
+    assert code == 0, err
+    with np.load(out) as npz:
+        assert npz["observed"].shape == (8, 50, 99)
+        assert npz["ground_truth"].shape == npz["prediction"].shape == (8, 3, 99)
+        np.testing.assert_array_equal(
+            npz["prediction"], np.repeat(windows.observed[:, -1:], 3, axis=1)
+        )
+
+
+def test_predict_of_an_action_the_data_lacks_is_exit_2(capsys, tmp_path):
+    code, _, err = run_cli(capsys, "predict", "--model", "zero-velocity", "--data",
+                           "synthetic", "--subject", "5", "--action", "smoking", "--out",
+                           tmp_path / "p.npz")  # fmt: skip
+    assert code == 2
+    assert "action smoking of S5 cannot be scored" in assert_one_line_error(err, "predict")
+
+
+def test_animate_writes_a_gif(capsys, tmp_path):
+    from PIL import Image
+
+    out = tmp_path / "x.gif"
+    code, stdout, err = run_cli(capsys, "animate", "--model", "zero-velocity", "--data",
+                                "synthetic", "--subject", "5", "--out", out, "--horizon",
+                                "5")  # fmt: skip
+    assert code == 0, err
+    assert out.read_bytes()[:6] in (b"GIF89a", b"GIF87a")
+    with Image.open(out) as gif:
+        assert gif.n_frames > 5
+    assert f"wrote {out}" in stdout
+
+
+# --- real data -----------------------------------------------------------------------
+
+
+@pytest.mark.real_data
+def test_evaluate_zero_velocity_on_s11_matches_the_reference(capsys, h36m_root, expected_dir,
+                                                             tmp_path):  # fmt: skip
+    out = tmp_path / "zv11.json"
+    code, _, err = run_cli(capsys, "evaluate", "--model", "zero-velocity", "--data", h36m_root,
+                           "--subject", "11", "--json", out)  # fmt: skip
+    assert code == 0, err
+    got = json.loads(out.read_text())
+    want = json.loads((Path(h36m_root).parent.parent / "expected" /
+                       "zero_velocity_S11.json").read_text())  # fmt: skip
+    assert set(got) == set(want) | {"mpjpe_mm"}
+    assert got["subject"] == want["subject"] and got["windows"] == want["windows"]
+    assert got["horizons_ms"] == want["horizons_ms"]
+    assert got["starts"] == want["starts"]
+    assert set(got["unscored"]) == set(want["unscored"])
+    assert list(got["actions"]) == list(want["actions"])
+    for action, row in want["actions"].items():
+        for ms, v in row.items():
+            assert math.isclose(got["actions"][action][ms], v, abs_tol=1e-3), (action, ms)
+    for ms, v in want["average"].items():
+        assert math.isclose(got["average"][ms], v, abs_tol=1e-3), ms
+    mpjpe = expected_dir / "zero_velocity_S11_mpjpe.json"
+    if mpjpe.is_file():
+        want_mm = json.loads(mpjpe.read_text())
+        for ms, v in want_mm["average"].items():
+            assert math.isclose(got["mpjpe_mm"]["average"][ms], v, abs_tol=1e-3), ms

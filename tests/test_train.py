@@ -1,0 +1,463 @@
+"""Tests of scrnn_lite.train: exact resume, the NaN guard, the run folder, seeds,
+data-parallel training on two CPU processes, and a short run on the real data."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+import torch
+
+from data_tools import protocol
+from data_tools.dataset import open_dataset
+from data_tools.h36m import ACTIONS
+from scrnn_lite import __version__
+from scrnn_lite.checkpoint import BEST, LAST, load_checkpoint
+from scrnn_lite.config import RunConfig, TrainConfig, model_config
+from scrnn_lite.errors import ConfigError, TrainingStopped
+from scrnn_lite.evaluate import evaluate
+from scrnn_lite.registry import build_model
+from scrnn_lite.train import Trainer, learning_rate, train
+
+# --- tiny runs -----------------------------------------------------------------------
+
+
+def tiny_run(model: str = "scrnn", model_changes: dict | None = None, **train_changes):
+    """A run of seconds: 16 hidden units, 10 observed and 4 future frames, 6 steps,
+    validation and a checkpoint every 3 steps, every step logged."""
+    train_cfg = {
+        "data": "synthetic", "n_observed": 10, "n_future": 4, "batch_size": 4,
+        "iterations": 6, "validate_every": 3, "checkpoint_every": 3, "log_every": 1,
+        "validation_subject": 11, "device": "cpu", **train_changes,
+    }  # fmt: skip
+    return RunConfig(
+        model_config(model, **{"hidden_size": 16, "n_observed": 10, **(model_changes or {})}),
+        TrainConfig(**train_cfg),
+    )
+
+
+ADAM = {"optimizer": "adam", "learning_rate": 1e-3}
+CASES = {"scrnn-sgd": ("scrnn", {}), "resgru-adam": ("resgru", ADAM)}
+
+
+@pytest.fixture(scope="module")
+def dataset():
+    return open_dataset("synthetic")
+
+
+def params(state: dict) -> dict[str, torch.Tensor]:
+    return {k: v for k, v in state.items() if torch.is_floating_point(v)}
+
+
+def assert_same_params(a: dict, b: dict) -> None:
+    assert a.keys() == b.keys()
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+
+
+def log_rows(run_dir) -> list[dict]:
+    return [json.loads(line) for line in (run_dir / "log.jsonl").read_text().splitlines()]
+
+
+def without_time(rows: list[dict]) -> list[dict]:
+    """Log rows without the wall-clock field (the only one that may differ)."""
+    return [{k: v for k, v in r.items() if k != "elapsed_s"} for r in rows]
+
+
+@pytest.fixture(scope="module")
+def straight(tmp_path_factory, dataset):
+    """Each case trained 6 steps without interruption: ``{case: run folder}``."""
+    out = {}
+    for case, (model, changes) in CASES.items():
+        run_dir = tmp_path_factory.mktemp(f"straight-{case}")
+        train(tiny_run(model, **changes), run_dir, progress=False, dataset=dataset)
+        out[case] = run_dir
+    return out
+
+
+@pytest.fixture(scope="module")
+def three_steps(tmp_path_factory, dataset):
+    """Each case trained 3 steps (``iterations=3``): ``{case: run folder}``."""
+    out = {}
+    for case, (model, changes) in CASES.items():
+        run_dir = tmp_path_factory.mktemp(f"three-{case}")
+        train(tiny_run(model, **{**changes, "iterations": 3}), run_dir, progress=False,
+              dataset=dataset)  # fmt: skip
+        out[case] = run_dir
+    return out
+
+
+# --- resume --------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_resume_equals_an_uninterrupted_run(case, straight, three_steps, dataset, tmp_path):
+    model, changes = CASES[case]
+    run_dir = tmp_path / "resumed"
+    shutil.copytree(three_steps[case], run_dir)
+    assert load_checkpoint(run_dir / LAST)["step"] == 3
+
+    result = train(tiny_run(model, **changes), run_dir, resume=True, progress=False,
+                   dataset=dataset)  # fmt: skip
+
+    assert result.step == 6
+    want = load_checkpoint(straight[case] / LAST)
+    got = load_checkpoint(run_dir / LAST)
+    assert_same_params(params(got["model"]), params(want["model"]))
+    assert got["optimizer"]["state"].keys() == want["optimizer"]["state"].keys()
+    for k, state in want["optimizer"]["state"].items():  # momentum / Adam moments too
+        for name, value in state.items():
+            assert torch.equal(got["optimizer"]["state"][k][name], value), (k, name)
+    rows, want_rows = without_time(log_rows(run_dir)), without_time(log_rows(straight[case]))
+    losses = {r["step"]: r["loss"] for r in rows if "loss" in r}
+    want_losses = {r["step"]: r["loss"] for r in want_rows if "loss" in r}
+    assert [losses[s] for s in (4, 5, 6)] == [want_losses[s] for s in (4, 5, 6)]
+    assert rows == want_rows  # the whole log: every loss term, lr, gradient norm, validation
+    assert result.last_val_error == want["val_error"]
+
+
+def test_the_three_step_run_is_the_first_half_of_the_straight_run(straight, three_steps):
+    # the runs differ in the loss of steps 4-6 only because they trained further: the
+    # first three steps are the same numbers (no state leaks from the iteration count)
+    for case in CASES:
+        short = without_time(log_rows(three_steps[case]))
+        full = without_time(log_rows(straight[case]))
+        assert short == [r for r in full if r["step"] <= 3]
+
+
+def test_resume_after_a_kill_between_checkpoints_drops_the_later_log_rows(
+    straight, dataset, tmp_path, monkeypatch
+):
+    # killed after step 5 (last checkpoint at step 3, log rows up to step 5)
+    run = tiny_run("resgru", **ADAM)
+    real_step = Trainer.train_step
+
+    def step_then_die(self):
+        if self.step == 5:
+            raise KeyboardInterrupt
+        return real_step(self)
+
+    monkeypatch.setattr(Trainer, "train_step", step_then_die)
+    with pytest.raises(KeyboardInterrupt):
+        train(run, tmp_path, progress=False, dataset=dataset)
+    monkeypatch.undo()
+    assert max(r["step"] for r in log_rows(tmp_path)) == 5
+    assert load_checkpoint(tmp_path / LAST)["step"] == 3
+
+    train(run, tmp_path, resume=True, progress=False, dataset=dataset)
+
+    want = straight["resgru-adam"]
+    assert without_time(log_rows(tmp_path)) == without_time(log_rows(want))
+    assert_same_params(
+        params(load_checkpoint(tmp_path / LAST)["model"]),
+        params(load_checkpoint(want / LAST)["model"]),
+    )
+
+
+def test_resume_with_another_model_config_names_the_differing_key(three_steps, dataset,
+                                                                  tmp_path):  # fmt: skip
+    run_dir = tmp_path / "run"
+    shutil.copytree(three_steps["scrnn-sgd"], run_dir)
+    other = tiny_run(model_changes={"hidden_size": 32})
+    with pytest.raises(ConfigError) as err:
+        train(other, run_dir, resume=True, progress=False, dataset=dataset)
+    assert "model.hidden_size: 16 -> 32" in str(err.value)
+    assert str(run_dir / LAST) in str(err.value)
+    # two differing keys, both named; more iterations alone is allowed (not listed)
+    both = RunConfig(other.model, other.train.replace(batch_size=8, iterations=9))
+    with pytest.raises(ConfigError) as err:
+        train(both, run_dir, resume=True, progress=False, dataset=dataset)
+    assert "model.hidden_size: 16 -> 32" in str(err.value)
+    assert "train.batch_size: 4 -> 8" in str(err.value)
+    assert "iterations" not in str(err.value)
+
+
+def test_resume_without_a_checkpoint_is_a_config_error(tmp_path, dataset):
+    with pytest.raises(ConfigError, match="no last.pt to resume from"):
+        train(tiny_run(), tmp_path, resume=True, progress=False, dataset=dataset)
+
+
+def test_models_and_data_must_agree_on_the_observed_frames(tmp_path, dataset):
+    run = tiny_run()
+    run = RunConfig(run.model.replace(n_observed=12), run.train)
+    with pytest.raises(ConfigError, match="model.n_observed = 12 but train.n_observed = 10"):
+        train(run, tmp_path, progress=False, dataset=dataset)
+
+
+# --- NaN guard -----------------------------------------------------------------------
+
+
+def test_a_nan_loss_stops_training_and_keeps_the_last_good_checkpoint(
+    three_steps, dataset, tmp_path, monkeypatch
+):
+    real_loss = Trainer.loss_on
+
+    def nan_at_step_5(self, batch):
+        loss, terms = real_loss(self, batch)
+        return (loss * math.nan, terms) if self.step == 4 else (loss, terms)
+
+    monkeypatch.setattr(Trainer, "loss_on", nan_at_step_5)
+    with pytest.raises(TrainingStopped) as err:
+        train(tiny_run(), tmp_path, progress=False, dataset=dataset)
+    msg = str(err.value)
+    assert "nan at step 5" in msg
+    assert f"{tmp_path / LAST} (step 3)" in msg
+    assert "\n" not in msg
+
+    ckpt = load_checkpoint(tmp_path / LAST)
+    assert ckpt["step"] == 3
+    assert all(torch.isfinite(v).all() for v in params(ckpt["model"]).values())
+    # it is the model of step 3 exactly (the same as a run that stopped there)
+    want = load_checkpoint(three_steps["scrnn-sgd"] / LAST)
+    assert_same_params(params(ckpt["model"]), params(want["model"]))
+    assert max(r["step"] for r in log_rows(tmp_path)) == 4  # the NaN step is not logged
+
+
+def test_exploding_weights_stop_at_the_first_non_finite_loss(dataset, tmp_path):
+    run = tiny_run("resgru", learning_rate=1e30, grad_clip=None, checkpoint_every=1)
+    with pytest.raises(TrainingStopped) as err:
+        train(run, tmp_path, progress=False, dataset=dataset)
+    step = load_checkpoint(tmp_path / LAST)["step"]
+    assert f"at step {step + 1};" in str(err.value)
+    assert f"(step {step})" in str(err.value)
+    ckpt = load_checkpoint(tmp_path / LAST)
+    assert all(torch.isfinite(v).all() for v in params(ckpt["model"]).values())
+
+
+def test_a_nan_before_any_checkpoint_says_none_was_written(dataset, tmp_path, monkeypatch):
+    real_loss = Trainer.loss_on
+    monkeypatch.setattr(Trainer, "loss_on",
+                        lambda self, b: (real_loss(self, b)[0] * math.nan, {}))  # fmt: skip
+    with pytest.raises(TrainingStopped) as err:
+        train(tiny_run("resgru"), tmp_path, progress=False, dataset=dataset)
+    assert "at step 1" in str(err.value)
+    assert "no checkpoint was written yet" in str(err.value)
+    assert not (tmp_path / LAST).exists()
+
+
+# --- the run folder ------------------------------------------------------------------
+
+
+def test_run_folder_files(straight):
+    run_dir = straight["scrnn-sgd"]
+    run = tiny_run()
+    assert {p.name for p in run_dir.iterdir()} >= {
+        "config.json", "meta.json", "log.jsonl", "metrics.json", LAST, BEST, "loss.png",
+    }  # fmt: skip
+    assert RunConfig.from_dict(json.loads((run_dir / "config.json").read_text())) == run
+
+    meta = json.loads((run_dir / "meta.json").read_text())
+    assert meta["seed"] == 0
+    assert meta["library_version"] == __version__
+    assert meta["torch_version"] == torch.__version__
+    assert meta["device"] == "cpu"
+    assert meta["threads"] == torch.get_num_threads()
+    assert meta["world_size"] == 1
+
+    rows = log_rows(run_dir)
+    assert [r["step"] for r in rows if "loss" in r] == [1, 2, 3, 4, 5, 6]
+    assert all(math.isfinite(r["loss"]) for r in rows if "loss" in r)
+    assert [r["lr"] for r in rows if "loss" in r] == [run.train.learning_rate] * 6
+    val = [r for r in rows if "val_error" in r]
+    assert [r["step"] for r in val] == [3, 6]
+    for r in val:  # the mean of the model's horizons (T' = 4: 80 and 160 ms)
+        assert list(r["val"]) == ["80", "160"]
+        assert r["val_error"] == pytest.approx(np.mean(list(r["val"].values())), abs=1e-12)
+
+    metrics = json.loads((run_dir / "metrics.json").read_text())
+    assert metrics["step"] == 6
+    assert metrics["val_error"] == val[-1]["val_error"]
+    assert metrics["val"] == val[-1]["val"]
+    assert metrics["best_val_error"] == min(r["val_error"] for r in val)
+    assert (run_dir / "loss.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_best_checkpoint_is_the_lowest_validation_error(dataset, tmp_path):
+    # validation every step with a large SGD step: the error falls, then rises again
+    run = tiny_run("resgru", learning_rate=0.5, validate_every=1)
+    snapshots = {}
+
+    def keep(step, err):
+        snapshots[step] = {k: v.clone() for k, v in trainer.model.state_dict().items()}
+
+    trainer = Trainer(run, tmp_path, progress=False, dataset=dataset, on_validation=keep)
+    trainer.run()
+    val = {r["step"]: r["val_error"] for r in log_rows(tmp_path) if "val_error" in r}
+    assert sorted(val) == [1, 2, 3, 4, 5, 6]
+    best_step = min(val, key=val.get)
+    assert best_step != 6, "the example should have its best validation before the end"
+
+    best = load_checkpoint(tmp_path / BEST)
+    assert best["step"] == best_step
+    assert best["val_error"] == val[best_step] == best["best_val_error"]
+    assert_same_params(params(best["model"]), params(snapshots[best_step]))
+    last = load_checkpoint(tmp_path / LAST)
+    assert last["step"] == 6 and last["best_val_error"] == val[best_step]
+    assert json.loads((tmp_path / "metrics.json").read_text())["best_val_error"] == val[best_step]
+
+
+def test_a_model_without_parameters_is_validated_once(dataset, tmp_path):
+    result = train(tiny_run("zero-velocity"), tmp_path, progress=False, dataset=dataset)
+    assert result.step == 0
+    want = evaluate(protocol.zero_velocity, dataset, 11, horizons_ms=(80, 160),
+                    metrics=("euler",))["euler"].average  # fmt: skip
+    [row] = log_rows(tmp_path)
+    assert row["step"] == 0
+    assert row["val"] == pytest.approx({"80": want[80], "160": want[160]}, abs=1e-6)
+    assert load_checkpoint(tmp_path / LAST)["optimizer"] is None
+
+
+# --- seeds ---------------------------------------------------------------------------
+
+
+def test_same_seed_same_numbers_another_seed_others(straight, dataset, tmp_path):
+    want = params(load_checkpoint(straight["resgru-adam"] / LAST)["model"])
+    # the global random streams are disturbed on purpose: the run must not read them
+    torch.manual_seed(12345)
+    np.random.seed(12345)
+    train(tiny_run("resgru", **ADAM), tmp_path / "same", progress=False, dataset=dataset)
+    same = params(load_checkpoint(tmp_path / "same" / LAST)["model"])
+    assert_same_params(same, want)
+
+    train(tiny_run("resgru", **ADAM, seed=1), tmp_path / "other", progress=False,
+          dataset=dataset)  # fmt: skip
+    other = params(load_checkpoint(tmp_path / "other" / LAST)["model"])
+    assert all(not torch.equal(other[k], want[k]) for k in want)
+
+
+def test_training_leaves_the_global_random_state_alone(dataset, tmp_path):
+    torch.manual_seed(7)
+    before = torch.random.get_rng_state()
+    np.random.seed(7)
+    np_before = np.random.get_state()[1].copy()
+    train(tiny_run("resgru", iterations=2, validation_subject=None), tmp_path,
+          progress=False, dataset=dataset)  # fmt: skip
+    assert torch.equal(torch.random.get_rng_state(), before)
+    assert np.array_equal(np.random.get_state()[1], np_before)
+
+
+def test_learning_rate_steps_down_every_lr_decay_every_steps():
+    cfg = TrainConfig(learning_rate=0.5, lr_decay=0.1, lr_decay_every=10)
+    assert [learning_rate(s, cfg) for s in (0, 9, 10, 19, 20)] == pytest.approx(
+        [0.5, 0.5, 0.05, 0.05, 0.005], rel=1e-12
+    )
+
+
+# --- data-parallel -------------------------------------------------------------------
+
+DDP_WORKER = textwrap.dedent(
+    """
+    import sys
+    from pathlib import Path
+
+    import torch
+
+    from scrnn_lite import train as train_module
+    from scrnn_lite.config import RunConfig
+
+    torch.set_num_threads(1)
+    out, rank = Path(sys.argv[1]), sys.argv[2]
+    real_run = train_module.Trainer.run
+
+    def run_and_save(self):
+        initial = {k: v.clone() for k, v in self.model.state_dict().items()}
+        torch.save(initial, out / f"initial{rank}.pt")
+        result = real_run(self)
+        torch.save(self.model.state_dict(), out / f"final{rank}.pt")
+        return result
+
+    train_module.Trainer.run = run_and_save
+    import json
+
+    config = RunConfig.from_dict(json.loads((out / "config.json").read_text()))
+    train_module.train(config, out / f"run{rank}", progress=False)
+    """
+)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_data_parallel_two_cpu_processes(tmp_path):
+    """Two gloo processes, each writing to its own folder: gradients are averaged (the
+    ranks end with the same weights) and only rank 0 writes a run folder."""
+    run = tiny_run(iterations=3)
+    (tmp_path / "config.json").write_text(run.to_json())
+    (tmp_path / "worker.py").write_text(DDP_WORKER)
+    port = _free_port()
+    procs = []
+    for rank in (0, 1):
+        env = {
+            **os.environ, "MASTER_ADDR": "127.0.0.1", "MASTER_PORT": str(port),
+            "RANK": str(rank), "WORLD_SIZE": "2", "LOCAL_RANK": str(rank),
+            "OMP_NUM_THREADS": "1", "MPLBACKEND": "Agg",
+        }  # fmt: skip
+        procs.append(subprocess.Popen(
+            [sys.executable, str(tmp_path / "worker.py"), str(tmp_path), str(rank)],
+            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        ))  # fmt: skip
+    outputs = []
+    try:
+        for p in procs:
+            outputs.append(p.communicate(timeout=180)[0])
+    except subprocess.TimeoutExpired:
+        pytest.fail("data-parallel run did not finish in 180 s (hung?)")
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+    for p, out in zip(procs, outputs):
+        assert p.returncode == 0, out
+
+    final0 = torch.load(tmp_path / "final0.pt", weights_only=True)
+    final1 = torch.load(tmp_path / "final1.pt", weights_only=True)
+    initial = torch.load(tmp_path / "initial0.pt", weights_only=True)
+    assert_same_params(final0, final1)
+    trained = [name for name, _ in build_model(run.model).named_parameters()]
+    assert trained and all(not torch.equal(final0[k], initial[k]) for k in trained)
+    assert_same_params(initial, torch.load(tmp_path / "initial1.pt", weights_only=True))
+
+    assert not (tmp_path / "run1").exists()  # rank 1 writes nothing
+    run0 = tmp_path / "run0"
+    assert {"config.json", "meta.json", "log.jsonl", LAST, "loss.png"} <= {
+        p.name for p in run0.iterdir()
+    }
+    ckpt = load_checkpoint(run0 / LAST)
+    assert ckpt["world_size"] == 2 and len(ckpt["rng"]) == 2  # both ranks' streams
+    assert ckpt["rng"][0] != ckpt["rng"][1]  # each rank draws its own batches
+    assert_same_params(params(ckpt["model"]), params(final0))
+    assert json.loads((run0 / "meta.json").read_text())["world_size"] == 2
+
+
+# --- real data -----------------------------------------------------------------------
+
+
+@pytest.mark.real_data
+def test_short_training_on_human36m(h36m_dataset, h36m_root, tmp_path):
+    run = tiny_run(
+        data=str(h36m_root), training_subjects=(1, 6, 7, 8, 9), validation_subject=11,
+        iterations=3, validate_every=3,
+    )  # fmt: skip
+    result = train(run, tmp_path, progress=False, dataset=h36m_dataset)
+    assert result.step == 3
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["step"] == 3
+    assert math.isfinite(metrics["val_error"]) and metrics["val_error"] > 0
+    assert list(metrics["val"]) == ["80", "160"]
+    meta = json.loads((tmp_path / "meta.json").read_text())
+    # every recording of the training subjects is long enough to train on
+    assert meta["training_recordings"] == sum(
+        h36m_dataset.has(s, a, k) for s in (1, 6, 7, 8, 9) for a in ACTIONS for k in (1, 2)
+    )
