@@ -75,6 +75,7 @@ class SAGRUCell(nn.Module):
         h: torch.Tensor,  # [B, H] previous state
         gh: torch.Tensor,  # [B, 2H] [W_zh h; W_rh h]
         ga: torch.Tensor | None,  # [B, 2H | 3H] context terms, or None
+        W_ch=None,  # callable x -> W_ch x (a shared weight with deferred gradient), or None
     ) -> torch.Tensor:
         """One update, Eq. 8-11, from precomputed terms; returns ``h'`` [B, H]."""
         H = self.H
@@ -85,7 +86,10 @@ class SAGRUCell(nn.Module):
         c_in = gx[:, 2 * H :]
         if ga is not None and self.context_in_candidate:
             c_in = c_in + ga[:, 2 * H :]
-        c = torch.tanh(torch.addmm(c_in, r * h, self.W_ch.weight.T))
+        if W_ch is None:
+            c = torch.tanh(torch.addmm(c_in, r * h, self.W_ch.weight.T))
+        else:
+            c = torch.tanh(c_in + W_ch(r * h))
         return torch.lerp(h, c, z)  # (1 - z) * h + z * c
 
     def forward(self, x, h, h_a=None):
@@ -265,7 +269,7 @@ class SpatialGRU(nn.Module):
         """Run the walk; returns the state after every step: [S, B, 3, T1].
 
         ``fast``: under the shared "flatten" reading, run the same equations through
-        :class:`~scrnn_lite.fast_walk.FlatWalk` (hand-written backward, weight gradients
+        :class:`~scrnn_lite.fastpath.FlatWalk` (hand-written backward, weight gradients
         computed once per walk); otherwise step by step under autograd.
         """
         if fast and self.reading == "flatten" and not self.per_joint:
@@ -279,7 +283,7 @@ class SpatialGRU(nn.Module):
         return torch.stack(states)
 
     def _fast_walk(self, pre, order, Q0):
-        from .fast_walk import FlatWalk
+        from .fastpath import FlatWalk
 
         B, K, _, _, T1 = pre.shape
         n = 3 * T1

@@ -37,6 +37,7 @@ from .attention import (
 from .cells import SAGRUCell, SpatialConfidenceGate, SpatialGRU, visit_readout_index
 from .config import ModelConfig
 from .errors import ConfigError
+from .fastpath import SharedWeight
 from .mapping import PoseMapping
 
 
@@ -143,9 +144,16 @@ class SCRNN(nn.Module):
             return torch.cat([cell.W_h.weight, self.skeleton_attention.U_eh.weight])
         return cell.W_h.weight
 
-    def _state_terms(self, W_state: torch.Tensor, h: torch.Tensor):
+    def _shared(self, W: torch.Tensor):
+        """``x -> x W^T`` for a weight every step uses; under ``fast_path`` its gradient is
+        computed once per backward pass (:class:`~scrnn_lite.fastpath.SharedWeight`)."""
+        if self.config.fast_path:
+            return SharedWeight(W)
+        return lambda x: x @ W.T
+
+    def _state_terms(self, W_state, h: torch.Tensor):
         """``[W_zh h; W_rh h]`` [B, 2H] and the query ``U_eh h`` [B, a_e] (or None)."""
-        gq = h @ W_state.T
+        gq = W_state(h)
         if gq.shape[1] == 2 * self.H:
             return gq, None
         return gq[:, : 2 * self.H], gq[:, 2 * self.H :]
@@ -167,11 +175,14 @@ class SCRNN(nn.Module):
         cell = self.encoder_cell if how == "separate" else self.cell
         with_context = how == "tied_context" and self.skel_context
         attend = with_context and self.skeleton_attention is not None
-        gx_all = cell.input_terms(F[:, :-1])  # [B, T-1, 3H], hoisted out of the loop
+        # [B, T-1, 3H], hoisted out of the loop; unbind: one view per step, whose backward
+        # stacks the gradients once instead of filling a zero tensor per step
+        gx_all = cell.input_terms(F[:, :-1]).unbind(1)
         h_a_fixed = None
         if with_context and not attend:  # "w/o skeleton attention": h_a is the plain mean
             h_a_fixed = cell.context_terms(uniform_context(F, self.config.skel_context_norm))
-        W_state = self._state_weight(cell, attend)
+        W_state = self._shared(self._state_weight(cell, attend))
+        W_ch = self._shared(cell.W_ch.weight)
         for t in range(F.shape[1] - 1):
             gh, query = self._state_terms(W_state, h)
             ga = None
@@ -180,7 +191,7 @@ class SCRNN(nn.Module):
                 ga = cell.context_terms(h_a)
             elif h_a_fixed is not None:
                 ga = h_a_fixed
-            h = cell.step(gx_all[:, t], h, gh, ga)
+            h = cell.step(gx_all[t], h, gh, ga, W_ch)
         return h
 
     # --- decoder -------------------------------------------------------------------
@@ -245,14 +256,15 @@ class SCRNN(nn.Module):
         x_prev = F[:, -1]  # x~_0 = x_T
         last_observed = F[:, -1]
         outputs = []
-        W_state = self._state_weight(self.cell, self.skeleton_attention is not None)
+        W_state = self._shared(self._state_weight(self.cell, self.skeleton_attention is not None))
+        W_ch = self._shared(self.cell.W_ch.weight)
         for n in range(horizon):
             # 1. skeleton attention with the query h_{n-1} (Eq. 5-7)
             gh, query = self._state_terms(W_state, h)
             alpha_skel, h_a = self._skeleton_context(query, keys, F)
             # 2. SA-GRU (Eq. 8-11)
             ga = self.cell.context_terms(h_a) if use_alpha_skel_ctx else h_a_terms_fixed
-            h = self.cell.step(self.cell.input_terms(x_prev), h, gh, ga)
+            h = self.cell.step(self.cell.input_terms(x_prev), h, gh, ga, W_ch)
             # 3. pose read-out, 4. feature map (Eq. 12)
             p = self.pose(h)  # [B, d]  = F^{(n)}(:, T+1) = m^joint
             p_joints = p.reshape(B, K, 3)

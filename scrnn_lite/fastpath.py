@@ -1,8 +1,14 @@
-"""The spatial GRU's walk (Eq. 17-20, "flatten" reading, shared weights) with a hand-written
-backward pass. Same numbers as the plain autograd loop of :meth:`SpatialGRU.step`; only
-the order of the work differs.
+"""Fast paths of the recurrences: the same numbers as the plain autograd loops (the oracle
+tests check outputs and gradients), with the work done in a different order. Selected by
+``ModelConfig.fast_path`` (default true); ``fast_path = false`` runs the plain loops.
 
-Why. The walk is sequential (33 steps per predicted frame) and its matmuls are small
+1. :class:`FlatWalk`: the spatial GRU's walk (Eq. 17-20, "flatten" reading, shared
+weights) with a hand-written backward pass.
+2. :class:`DeferredWeight` / :func:`deferred_linear`: a weight shared by every step of a
+recurrence (the SA-GRU's ``W_zh, W_rh, U_eh`` and ``W_ch``) whose gradient is computed
+once, after the backward pass has gone through all steps.
+
+Why 1. The walk is sequential (33 steps per predicted frame) and its matmuls are small
 ([B, 3(T+1)] x [3(T+1), 6(T+1)]). Under autograd, every step also accumulates its own
 weight gradients, ``Q_{s-1}^T dA_s``: 66 tiny matmuls per frame. Here the backward pass
 runs the sequential chain for the state gradient only, and computes the weight gradients
@@ -75,3 +81,70 @@ class FlatWalk(torch.autograd.Function):
         d_pre_zr = g.new_zeros(K, B, 2 * n).index_add_(0, order, d_a).transpose(0, 1)
         d_pre_c = g.new_zeros(K, B, n).index_add_(0, order, d_c).transpose(0, 1)
         return d_pre_zr, d_pre_c, g, d_Wq, d_Wc, None
+
+
+class _Deferred:
+    """What the steps of one forward pass leave for the weight gradient: inputs and
+    output gradients, one pair per use."""
+
+    def __init__(self):
+        self.inputs: list[torch.Tensor] = []
+        self.grads: list[torch.Tensor] = []
+
+
+class DeferredWeight(torch.autograd.Function):
+    """``W_used, store = DeferredWeight.apply(W)``-style alias of a shared weight.
+
+    Why 2. Under autograd, each step ``y_t = x_t W^T`` of a recurrence adds its own
+    ``dy_t^T x_t`` (a matmul with an inner size of only B) into the weight's gradient:
+    75 full-size gradient tensors per training step for a 1024-unit GRU. Here the steps
+    (:func:`deferred_linear`) only hand back ``dx_t`` and keep ``(x_t, dy_t)``; this node
+    runs after all of them (autograd runs a node once every use of its output is done)
+    and computes ``dW = [dy_1; ...; dy_n]^T [x_1; ...; x_n]``: one large matmul.
+    """
+
+    @staticmethod
+    def forward(ctx, W, store: _Deferred):
+        ctx.store = store
+        return W.view_as(W)
+
+    @staticmethod
+    def backward(ctx, g):
+        store = ctx.store
+        dW = torch.cat(store.grads).T @ torch.cat(store.inputs)  # [out, N] @ [N, in]
+        store.inputs, store.grads = [], []
+        return dW + g, None
+
+
+class _DeferredLinear(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, x, W, store: _Deferred):
+        ctx.save_for_backward(x, W)
+        ctx.store = store
+        return x @ W.T
+
+    @staticmethod
+    def backward(ctx, dy):
+        x, W = ctx.saved_tensors
+        ctx.store.inputs.append(x)
+        ctx.store.grads.append(dy)
+        return dy @ W, None, None  # the weight's gradient comes from DeferredWeight
+
+
+class SharedWeight:
+    """A weight used by every step of a recurrence: ``lin = SharedWeight(W)``, then
+    ``lin(x)`` is ``x @ W^T`` with the weight gradient deferred (see :class:`DeferredWeight`).
+    Outside autograd (no_grad, or W without gradient) it is a plain matmul."""
+
+    def __init__(self, W: torch.Tensor):
+        self.deferred = torch.is_grad_enabled() and W.requires_grad
+        if self.deferred:
+            self.store = _Deferred()
+            self.W = DeferredWeight.apply(W, self.store)
+        else:
+            self.W = W
+
+    def __call__(self, x: torch.Tensor) -> torch.Tensor:
+        if self.deferred:
+            return _DeferredLinear.apply(x, self.W, self.store)
+        return x @ self.W.T
