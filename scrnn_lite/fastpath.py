@@ -38,20 +38,18 @@ class FlatWalk(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, pre_zr, pre_c, Q0, W_q, W_c, order):
-        S = order.shape[0]
-        n = Q0.shape[1]
+        S, (B, n) = order.shape[0], Q0.shape
         zr_pre = pre_zr.index_select(1, order).transpose(0, 1)  # [S, B, 2n]
         c_pre = pre_c.index_select(1, order).transpose(0, 1)  # [S, B, n]
-        states = Q0.new_empty(S, *Q0.shape)
-        ZR = Q0.new_empty(S, Q0.shape[0], 2 * n)
-        C = Q0.new_empty(S, *Q0.shape)
+        states = Q0.new_empty(S, B, n)  # Q_1 .. Q_S
+        ZR = Q0.new_empty(S, B, 2 * n)  # sigma(a_s) = [Z_s, R_s]
+        C = Q0.new_empty(S, B, n)  # C_s
         Q = Q0
         for s in range(S):
-            zr = torch.sigmoid(torch.addmm(zr_pre[s], Q, W_q))
-            Z, R = zr[:, :n], zr[:, n:]
-            c = torch.tanh(torch.addmm(c_pre[s], R * Q, W_c))
-            Q = torch.lerp(Q, c, Z)
-            states[s], ZR[s], C[s] = Q, zr, c
+            torch.sigmoid(torch.addmm(zr_pre[s], Q, W_q), out=ZR[s])
+            Z, R = ZR[s, :, :n], ZR[s, :, n:]
+            torch.tanh(torch.addmm(c_pre[s], R * Q, W_c), out=C[s])
+            Q = torch.lerp(Q, C[s], Z, out=states[s])  # (1 - Z) * Q + Z * C
         ctx.save_for_backward(Q0, W_q, W_c, order, states, ZR, C)
         ctx.K = pre_zr.shape[1]
         return states
@@ -61,20 +59,25 @@ class FlatWalk(torch.autograd.Function):
         Q0, W_q, W_c, order, states, ZR, C = ctx.saved_tensors
         S, B, n = states.shape
         prev = torch.cat([Q0[None], states[:-1]])  # Q_{s-1} for every step, [S, B, n]
+        Z, R = ZR[..., :n], ZR[..., n:]
+        dsig = ZR * (1 - ZR)  # sigma'(a_s)
+        # everything that does not depend on the incoming gradient, for all steps at once
+        dc_by_g = Z * (1 - C * C)  # dc = g * this
+        dz_by_g = (C - prev) * dsig[..., :n]  # da_z = g * this
+        dr_by_dRQ = prev * dsig[..., n:]  # da_r = d(RQ) * this
+        carry = 1 - Z  # dQ_{s-1} = g * this + ...
         d_a = torch.empty_like(ZR)  # [S, B, 2n]
         d_c = torch.empty_like(C)  # [S, B, n]
         W_qT, W_cT = W_q.T, W_c.T
         g = torch.zeros_like(Q0)
         for s in range(S - 1, -1, -1):
             g = g + g_states[s]  # total gradient of Q_s
-            Q, zr, c = prev[s], ZR[s], C[s]
-            Z, R = zr[:, :n], zr[:, n:]
-            dc = g * Z * (1 - c * c)
-            dRQ = dc @ W_cT
-            da = torch.cat([g * (c - Q), dRQ * Q], dim=1) * zr * (1 - zr)
-            g = torch.addmm(g * (1 - Z) + dRQ * R, da, W_qT)
-            d_a[s], d_c[s] = da, dc
-        RQ = ZR[:, :, n:] * prev
+            torch.mul(g, dc_by_g[s], out=d_c[s])
+            dRQ = d_c[s] @ W_cT
+            torch.mul(g, dz_by_g[s], out=d_a[s, :, :n])
+            torch.mul(dRQ, dr_by_dRQ[s], out=d_a[s, :, n:])
+            g = torch.addmm(torch.addcmul(g * carry[s], dRQ, R[s]), d_a[s], W_qT)
+        RQ = R * prev
         d_Wq = prev.reshape(S * B, n).T @ d_a.reshape(S * B, 2 * n)
         d_Wc = RQ.reshape(S * B, n).T @ d_c.reshape(S * B, n)
         K = ctx.K
