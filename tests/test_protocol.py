@@ -158,13 +158,17 @@ def test_load_windows_cuts_the_seeded_frames(small_root, small_windows):
             assert np.all(aw.observed[k, :, 1] == sub) and np.all(aw.future[k, :, 1] == sub)
 
 
-def test_missing_and_short_sub_sequences_leave_an_action_unscored(small_windows):
+def test_missing_and_short_sub_sequences_leave_an_action_unscored(small_root, small_windows):
+    # by default: the actions the dataset holds for any subject
     unscored = small_windows.unscored
-    assert set(unscored) == set(ACTIONS) - {"walking", "posing"}
+    assert set(unscored) == {"eating", "smoking"}
     assert "S5/eating_2" in unscored["eating"] and "missing" in unscored["eating"]
     assert "S5/eating_1" not in unscored["eating"]
-    assert "S5/walkingdog_1, S5/walkingdog_2" in unscored["walkingdog"]
     assert "sub-sequence 1 has 166 frames" in unscored["smoking"]
+    # asked for all 15: an action with no recording at all is listed too
+    every = load_windows(H36MDataset(small_root), 5, ACTIONS).unscored
+    assert set(every) == set(ACTIONS) - {"walking", "posing"}
+    assert "S5/walkingdog_1, S5/walkingdog_2" in every["walkingdog"]
 
 
 def test_load_windows_errors(small_root):
