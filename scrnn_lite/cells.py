@@ -283,7 +283,7 @@ class SpatialGRU(nn.Module):
         return torch.stack(states)
 
     def _fast_walk(self, pre, order, Q0):
-        from .fastpath import FlatWalk
+        from .fastpath import flat_walk
 
         B, K, _, _, T1 = pre.shape
         n = 3 * T1
@@ -292,7 +292,7 @@ class SpatialGRU(nn.Module):
         W_q = self.W_q.weight.reshape(2 * n, n).T  # [n, 2n]  [W_zq; W_rq]^T
         W_c = self.W_cq.weight.reshape(n, n).T  # [n, n]
         steps = torch.as_tensor(order, device=pre.device)
-        states = FlatWalk.apply(pre_zr, pre_c, Q0.reshape(B, n), W_q, W_c, steps)
+        states = flat_walk(pre_zr, pre_c, Q0.reshape(B, n), W_q, W_c, steps)
         return states.reshape(len(order), B, 3, T1)
 
 

@@ -86,6 +86,26 @@ class FlatWalk(torch.autograd.Function):
         return d_pre_zr, d_pre_c, g, d_Wq, d_Wc, None
 
 
+def flat_walk(pre_zr, pre_c, Q0, W_q, W_c, order: torch.Tensor) -> torch.Tensor:
+    """:class:`FlatWalk` when a backward pass is needed, else the same loop without
+    keeping anything for it (inference: fewest operations per step)."""
+    needs_grad = torch.is_grad_enabled() and any(
+        t.requires_grad for t in (pre_zr, pre_c, Q0, W_q, W_c)
+    )
+    if needs_grad:
+        return FlatWalk.apply(pre_zr, pre_c, Q0, W_q, W_c, order)
+    n = Q0.shape[1]
+    zr_pre = pre_zr.index_select(1, order).unbind(1)  # S x [B, 2n]
+    c_pre = pre_c.index_select(1, order).unbind(1)  # S x [B, n]
+    states, Q = [], Q0
+    for a, c in zip(zr_pre, c_pre):
+        zr = torch.sigmoid(torch.addmm(a, Q, W_q))
+        Z, R = zr[:, :n], zr[:, n:]
+        Q = torch.lerp(Q, torch.tanh(torch.addmm(c, R * Q, W_c)), Z)
+        states.append(Q)
+    return torch.stack(states)
+
+
 class _Deferred:
     """What the steps of one forward pass leave for the weight gradient: inputs and
     output gradients, one pair per use."""

@@ -124,6 +124,11 @@ class SCRNN(nn.Module):
         self.gate = SpatialConfidenceGate(d, config.rho, config.rho_learnable)
         self.order = joint_order(config.joint_order, K)
         self.readout_steps = visit_readout_index(self.order, K, config.revisit_readout)
+        # [K, S]: row k averages the walk states that Eq. 21 reads for joint k
+        readout = torch.zeros(K, len(self.order), dtype=torch.float64)  # exact 1/n
+        for k, steps in enumerate(self.readout_steps):
+            readout[k, steps] = 1.0 / len(steps)
+        self.register_buffer("readout_matrix", readout, persistent=False)
         # column-wise readings only ever need the last column for the output (item 8)
         self.last_column_only = config.fast_path and self.spatial_gru.column_wise
 
@@ -315,9 +320,8 @@ class SCRNN(nn.Module):
 
     def _h_joint(self, states: torch.Tensor) -> torch.Tensor:
         """``h^joint = [Q_1(:, end); ...; Q_K(:, end)]`` [B, d] under ``revisit_readout``."""
-        last = states[..., -1].unbind(0)  # S x [B, 3]  last column of every state
-        per_joint = [  # K x [B, 3]
-            last[s[0]] if len(s) == 1 else torch.stack([last[i] for i in s]).mean(0)
-            for s in self.readout_steps
-        ]
-        return torch.stack(per_joint, dim=1).flatten(1)
+        S, B = states.shape[:2]
+        last = states[..., -1].reshape(S, B * 3)  # last column of every state
+        A = self.readout_matrix.to(states.dtype)
+        per_joint = (A @ last).reshape(self.K, B, 3)  # [K, B, 3]
+        return per_joint.transpose(0, 1).reshape(B, self.d)
