@@ -33,7 +33,7 @@ class SkeletonAttention(nn.Module):
         super().__init__()
         self.U_eh = nn.Linear(hidden_size, attn_dim, bias=False)
         self.U_ef = nn.Linear(d, attn_dim, bias=False)
-        self.b_e = nn.Parameter(torch.zeros(attn_dim))
+        self.b_e = nn.Parameter(torch.empty(attn_dim).uniform_(-(d**-0.5), d**-0.5))
         self.w_e = nn.Parameter(torch.empty(attn_dim).uniform_(-(attn_dim**-0.5), attn_dim**-0.5))
         self.tau = tau
         self.context_norm = context_norm
@@ -78,7 +78,7 @@ class JointAttention(nn.Module):
         self.U_cb = nn.Linear(3, attn_dim, bias=False)
         self.U_cm = nn.Linear(3, attn_dim, bias=False)
         shape = (n_joints, attn_dim) if bias == "per_joint" else (attn_dim,)
-        self.b_c = nn.Parameter(torch.zeros(shape))
+        self.b_c = nn.Parameter(torch.empty(shape).uniform_(-(3**-0.5), 3**-0.5))
         self.w_c = nn.Parameter(torch.empty(attn_dim).uniform_(-(attn_dim**-0.5), attn_dim**-0.5))
         self.tau = tau
         self.pool = pool

@@ -218,8 +218,11 @@ class SpatialGRU(nn.Module):
         self.W_cq = SpatialLinear(reading, n_columns, 1, per_joint)
         n_ctx = 3 if self.context_in_candidate else 2
         self.W_o = SpatialLinear(reading, n_columns, n_ctx, per_joint) if context else None
-        # B_z, B_r, B_c: a 3 x (T+1) matrix each ("matrix"), or a 3-vector over columns
-        self.B = nn.Parameter(torch.zeros(3, 3, n_columns if bias == "matrix" else 1))
+        # B_z, B_r, B_c: a 3 x (T+1) matrix each ("matrix"), or a 3-vector over columns;
+        # one set per joint under "per_joint" sharing (one cell per joint id)
+        lead = (n_joints,) if per_joint is not None else ()
+        fan_in = 3 * n_columns if reading == "flatten" else 3
+        self.B = _uniform((*lead, 3, 3, n_columns if bias == "matrix" else 1), fan_in)
         self.per_joint = per_joint is not None
 
     @property
@@ -228,8 +231,8 @@ class SpatialGRU(nn.Module):
         return self.reading != "flatten"
 
     def bias(self, columns: slice | None = None) -> torch.Tensor:
-        """[B_z; B_r; B_c] as [3, 3, T+1] (or the selected columns)."""
-        B = self.B.expand(3, 3, self.T1)
+        """[B_z; B_r; B_c] as [3, 3, T+1] ([K, 3, 3, T+1] per joint; or the selected columns)."""
+        B = self.B.expand(*self.B.shape[:-1], self.T1)
         return B if columns is None else B[..., columns]
 
     def input_terms(

@@ -52,8 +52,7 @@ CHOICES: dict[str, tuple] = {
     "gram_weights_from": ("ground_truth", "prediction"),  # 10
     "loss_space": ("normalized", "raw"),  # 10
     "optimizer": ("sgd", "rmsprop", "adam"),  # 11
-    "horizon_regime": ("separate", "single_long"),  # 11
-    "windows": ("srnn8", "srnn256"),
+    "validation_windows": ("srnn8", "srnn256"),
     "device": ("auto", "cpu", "cuda"),
 }
 
@@ -236,6 +235,7 @@ class TrainConfig(_Serializable):
     gram_norm: str = "T_obs"
     gram_weights_from: str = "ground_truth"
     loss_space: str = "normalized"
+    mhu_gram_weight: float = 0.01  # weight of the pair gram loss in "mse+gram_pair" (item 13)
     # --- optimiser and schedule (item 11)
     optimizer: str = "sgd"
     learning_rate: float = 5e-4
@@ -264,6 +264,12 @@ class TrainConfig(_Serializable):
             raise ConfigError("batch_size must be >= 1 and iterations >= 0")
         if self.validate_every < 1 or self.checkpoint_every < 1 or self.log_every < 1:
             raise ConfigError("validate_every, checkpoint_every and log_every must be >= 1")
+        if not self.gram_rbf_tau > 0:
+            raise ConfigError(f"gram_rbf_tau = {self.gram_rbf_tau!r} must be > 0 (inf: unweighted)")
+        for name in ("gram_weight", "mhu_gram_weight"):
+            v = getattr(self, name)
+            if v is not None and not v >= 0:
+                raise ConfigError(f"{name} = {v!r} must be >= 0")
 
     @property
     def effective_gram_weight(self) -> float:

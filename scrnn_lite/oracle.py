@@ -193,9 +193,10 @@ def spatial_gru_step(model, k: int, M_k: Tensor, O_k: Tensor | None, Q: Tensor) 
     W_zq, W_rq = W_q[0], W_q[1]
 
     def bias(g):  # B_z, B_r, B_c: a 3 x (T+1) matrix, or a 3-vector added to every column
+        B = sg.B[k] if cfg.spatial_weight_sharing == "per_joint" else sg.B  # joint k's cell
         if cfg.spatial_bias == "matrix":
-            return sg.B[g]
-        return sg.B[g][:, 0:1].expand(3, T1)
+            return B[g]
+        return B[g][:, 0:1].expand(3, T1)
 
     def P(W, X):
         return spatial_product(reading, W, X)

@@ -331,10 +331,13 @@ class Trainer:
             std_t = torch.as_tensor(self.stats.std, dtype=p.dtype, device=p.device)[cols]
             mean_t = torch.as_tensor(self.stats.mean, dtype=p.dtype, device=p.device)[cols]
             p, t = p * std_t + mean_t, t * std_t + mean_t
+        objective = objective_of(self.run_cfg)
         return training_loss(
             p, t,
-            objective=objective_of(self.run_cfg),
-            gram_weight=cfg.effective_gram_weight,
+            objective=objective,
+            gram_weight=(
+                cfg.mhu_gram_weight if objective == "mse+gram_pair" else cfg.effective_gram_weight
+            ),
             gram_rbf_tau=cfg.gram_rbf_tau,
             gram_norm=cfg.gram_norm,
             n_observed=cfg.n_observed,
