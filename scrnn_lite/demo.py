@@ -11,8 +11,17 @@ and writes to the output folder:
 - ``walking.gif``: observed, ground-truth and predicted skeletons side by side (Fig. 5);
 - ``runs/scrnn``, ``runs/resgru``: the two run folders (checkpoints, logs, loss curves).
 
-The short schedule uses Adam (lr 1e-3) instead of the paper's SGD so that a few hundred
-steps learn something; everything else is the reading notes' defaults.
+Three departures from the reading notes' defaults make a few hundred CPU steps enough to
+learn something; all three are config switches:
+
+- Adam (lr 1e-3) instead of the paper's SGD;
+- residual prediction for SC-RNN (``residual = True``: each frame is the previous one
+  plus the model's output, as in Res-GRU), so training starts from zero velocity instead
+  of from poses near the mean;
+- the MSE objective alone: on this synthetic motion the weighted gram term (Eq. 23) of a
+  zero-velocity prediction is about 4 times the MSE at the default lambda = 0.01, and in
+  400 steps it pulls the model away from the frames themselves (``scrnn train`` keeps
+  the paper's objective, "mse+wgram", by default).
 """
 
 from __future__ import annotations
@@ -38,11 +47,12 @@ def demo_runs(iterations: int, seed: int) -> dict[str, RunConfig]:
     train = TrainConfig(
         data="synthetic", synthetic_seed=seed, seed=seed, n_future=10, iterations=iterations,
         optimizer="adam", learning_rate=1e-3, lr_decay_every=max(1, iterations // 2),
+        objective="mse",
         validate_every=max(1, iterations // 4), checkpoint_every=max(1, iterations // 4),
         log_every=10,
     )  # fmt: skip
     return {
-        "SC-RNN": RunConfig(model_config("scrnn", hidden_size=DEMO_HIDDEN), train),
+        "SC-RNN": RunConfig(model_config("scrnn", hidden_size=DEMO_HIDDEN, residual=True), train),
         "Res-GRU": RunConfig(model_config("resgru", hidden_size=DEMO_HIDDEN), train),
     }
 
@@ -110,12 +120,12 @@ def run_demo(out: Path, iterations: int | None = None, seed: int = 0, progress: 
     scrnn = predictors["SC-RNN"]
     _, records = scrnn.predict(walking.observed[:1], 10, return_attention=True)
     rec = records[0]
-    fig, axes = plt.subplots(1, 3, figsize=(16, 4.5))
+    fig, axes = plt.subplots(1, 3, figsize=(20, 5.5), layout="constrained")
     plot_skeleton_attention(rec.alpha_skel[0].numpy(), ax=axes[0])
     plot_joint_attention(rec.alpha_joint[0].mean(0).numpy(), ax=axes[1])
     plot_gamma(rec.gamma[0].numpy(), ax=axes[2])
     axes[1].set_title("joint attention (mean over the 10 steps)")
-    fig.savefig(out / "attention.png", dpi=100, bbox_inches="tight")
+    fig.savefig(out / "attention.png", dpi=100)
     plt.close(fig)
 
     obs, fut = walking.observed[0], walking.future[0, :25]
