@@ -1,0 +1,41 @@
+"""``scrnn bench`` on tiny stand-ins for its two configs: the report has the figures the
+JSON promises, measured (positive, consistent), never asserted against a time."""
+
+import json
+
+import pytest
+
+from scrnn_lite import bench
+
+
+@pytest.fixture
+def tiny_configs(monkeypatch):
+    monkeypatch.setitem(bench.BENCH_CONFIGS, "paper", bench.BenchConfig("paper", 16, 4, 8, 3))
+    monkeypatch.setitem(bench.BENCH_CONFIGS, "workshop", bench.BenchConfig("workshop", 8, 4, 8, 2))
+    monkeypatch.setattr(bench, "LATENCY_FRAMES", 3)
+
+
+def test_bench_report_has_the_promised_figures(tiny_configs, tmp_path):
+    lines = []
+    path = tmp_path / "bench.json"
+    report = bench.run_bench(json_path=path, repeats=2, log=lines.append)
+    assert json.loads(path.read_text()) == json.loads(json.dumps(report))
+    for key in ("speedup", "latency_ms", "vs_resgru", "latency_ms_workshop", "vs_resgru_workshop"):
+        assert report[key] > 0, key
+    paper = report["configs"]["paper"]
+    assert report["vs_resgru"] == paper["scrnn"]["train_step_s"] / paper["resgru"]["train_step_s"]
+    assert report["speedup"] == paper["oracle"]["train_step_s"] / paper["scrnn"]["train_step_s"]
+    assert "oracle" not in report["configs"]["workshop"]  # the oracle runs on "paper" only
+    assert paper["scrnn"]["train_step_gflop"] > 0 and paper["matmul_gflops"] > 0
+    assert paper["scrnn"]["parameters"] > paper["resgru"]["parameters"] > 0
+    env = report["environment"]
+    assert env["device"] == "cpu" and env["threads"] >= 1 and env["torch"]
+    assert any("SC-RNN / Res-GRU" in line for line in lines)
+
+
+def test_flop_count_of_a_known_matmul():
+    import torch
+
+    a, w = torch.randn(4, 5), torch.randn(5, 6, requires_grad=True)
+    # forward 2*4*5*6; backward: only the weight needs a gradient, another 2*4*5*6
+    assert bench.count_flops(lambda: (a @ w).sum().backward()) == 2 * (2 * 4 * 5 * 6)
