@@ -123,6 +123,7 @@ class SCRNN(nn.Module):
         )
         self.gate = SpatialConfidenceGate(d, config.rho, config.rho_learnable)
         self.order = joint_order(config.joint_order, K)
+        self._stacked_cache: dict = {}
         self.readout_steps = visit_readout_index(self.order, K, config.revisit_readout)
         # [K, S]: row k averages the walk states that Eq. 21 reads for joint k
         readout = torch.zeros(K, len(self.order), dtype=torch.float64)  # exact 1/n
@@ -145,9 +146,18 @@ class SCRNN(nn.Module):
     def _state_weight(self, cell: SAGRUCell, attend: bool) -> torch.Tensor:
         """``[W_zh; W_rh]`` stacked with ``U_eh`` when attending: one matmul per step
         gives the gate terms and the attention query. Built once per forward pass."""
-        if attend:
-            return torch.cat([cell.W_h.weight, self.skeleton_attention.U_eh.weight])
-        return cell.W_h.weight
+        if not attend:
+            return cell.W_h.weight
+        W_h, U_eh = cell.W_h.weight, self.skeleton_attention.U_eh.weight
+        if torch.is_grad_enabled():
+            return torch.cat([W_h, U_eh])
+        # inference: reuse the stacked copy while neither weight has changed
+        key = (id(cell), W_h.data_ptr(), W_h._version, U_eh.data_ptr(), U_eh._version)
+        cached = self._stacked_cache.get(key)
+        if cached is None:
+            cached = torch.cat([W_h, U_eh])
+            self._stacked_cache = {key: cached}  # one entry per cell at most
+        return cached
 
     def _shared(self, W: torch.Tensor):
         """``x -> x W^T`` for a weight every step uses; under ``fast_path`` its gradient is

@@ -434,3 +434,20 @@ def test_adam_steps_reduce_the_mse(ablation, order):
     with torch.no_grad():
         last = loss()
     assert last < 0.9 * first.detach()
+
+
+def test_inference_reuses_stacked_weights_only_while_they_are_unchanged():
+    """The no-grad path caches [W_zh; W_rh; U_eh]; an in-place update of either weight
+    (an optimiser step, load_state_dict) must not be served from a stale copy."""
+    model = SCRNN(ModelConfig(hidden_size=8, n_observed=6)).eval()
+    x = torch.randn(2, 6, 99, generator=torch.Generator().manual_seed(0))
+    with torch.no_grad():
+        before = model(x, 3)
+        model.skeleton_attention.U_eh.weight.add_(0.5)
+        after = model(x, 3)
+    fresh = SCRNN(ModelConfig(hidden_size=8, n_observed=6)).eval()
+    fresh.load_state_dict(model.state_dict())
+    with torch.no_grad():
+        assert not torch.equal(before, after)
+        assert torch.equal(after, fresh(x, 3))
+        assert torch.equal(after, model(x, 3))  # and the cache gives the same again
