@@ -267,16 +267,8 @@ class SpatialGRU(nn.Module):
         order: tuple[int, ...],
         Q0: torch.Tensor,  # [B, 3, T1]
         columns: slice | None = None,
-        fast: bool = False,
     ) -> torch.Tensor:
-        """Run the walk; returns the state after every step: [S, B, 3, T1].
-
-        ``fast``: under the shared "flatten" reading, run the same equations through
-        :class:`~scrnn_lite.fastpath.FlatWalk` (hand-written backward, weight gradients
-        computed once per walk); otherwise step by step under autograd.
-        """
-        if fast and self.reading == "flatten" and not self.per_joint:
-            return self._fast_walk(pre, order, Q0)
+        """Run the walk step by step; returns the state after every step: [S, B, 3, T1]."""
         pre_joint = pre.unbind(1)  # one view per joint: cheaper backward than pre[:, k]
         states = []
         Q = Q0
@@ -285,17 +277,55 @@ class SpatialGRU(nn.Module):
             states.append(Q)
         return torch.stack(states)
 
-    def _fast_walk(self, pre, order, Q0):
+    # --- the fast path of the shared "flatten" reading --------------------------------
+
+    @property
+    def flat_shared(self) -> bool:
+        """True under the shared "flatten" reading, where :meth:`flat_walk` applies."""
+        return self.reading == "flatten" and not self.per_joint
+
+    def flat_observed_terms(self, M_obs: torch.Tensor) -> torch.Tensor:
+        """``W_m vec(M) + B`` with ``M``'s last column zero, every gate: [B, K, 3, T+1] ->
+        [B*K, 3n] (n = 3(T+1)). The observed columns do not change while decoding:
+        computed once per sequence."""
+        B, K, _, T1 = M_obs.shape
+        n = 3 * T1
+        W_m = self.W_m.weight.reshape(3 * n, n)
+        return torch.addmm(self.bias().reshape(3 * n), M_obs.reshape(B * K, n), W_m.T)
+
+    def flat_walk(
+        self,
+        observed_terms: torch.Tensor,  # [B*K, 3n] from flat_observed_terms
+        p_joints: torch.Tensor,  # [B, K, 3]  the current pose, last column of every M_k
+        O: torch.Tensor | None,  # [B, K, 3, T1]  co-attention context, or None
+        order: tuple[int, ...],
+        Q0: torch.Tensor,  # [B, 3, T1]
+    ) -> torch.Tensor:
+        """:meth:`input_terms` and :meth:`walk` for the shared "flatten" reading, on the
+        flattened states ``vec(Q)`` [B, n]: the same Eq. 17-20 with each sum of terms done
+        by one ``addmm`` and the walk by :func:`~scrnn_lite.fastpath.flat_walk` (a
+        hand-written backward). Returns [S, B, 3, T1]."""
         from .fastpath import flat_walk
 
-        B, K, _, _, T1 = pre.shape
+        B, K, _ = p_joints.shape
+        T1 = self.T1
         n = 3 * T1
-        pre_zr = pre[:, :, :2].reshape(B, K, 2 * n)  # [B, K, 2n]  z and r gates
-        pre_c = pre[:, :, 2].reshape(B, K, n)  # [B, K, n]  candidate
+        last = torch.arange(3, device=p_joints.device) * T1 + (T1 - 1)  # inputs of column T+1
+        W_m_last = self.W_m.weight.reshape(3 * n, n)[:, last]  # [3n, 3]
+        pre = torch.addmm(observed_terms, p_joints.reshape(B * K, 3), W_m_last.T)  # [BK, 3n]
+        pre_zr, pre_c = pre[:, : 2 * n], pre[:, 2 * n :]
+        if O is not None and self.context:
+            W_o = self.W_o.weight.reshape(-1, n)  # [2n | 3n, n]
+            O_flat = O.reshape(B * K, n)
+            pre_zr = torch.addmm(pre_zr, O_flat, W_o[: 2 * n].T)
+            if self.context_in_candidate:
+                pre_c = torch.addmm(pre_c, O_flat, W_o[2 * n :].T)
         W_q = self.W_q.weight.reshape(2 * n, n).T  # [n, 2n]  [W_zq; W_rq]^T
         W_c = self.W_cq.weight.reshape(n, n).T  # [n, n]
-        steps = torch.as_tensor(order, device=pre.device)
-        states = flat_walk(pre_zr, pre_c, Q0.reshape(B, n), W_q, W_c, steps)
+        steps = torch.as_tensor(order, device=p_joints.device)
+        states = flat_walk(
+            pre_zr.reshape(B, K, 2 * n), pre_c.reshape(B, K, n), Q0.reshape(B, n), W_q, W_c, steps
+        )
         return states.reshape(len(order), B, 3, T1)
 
 

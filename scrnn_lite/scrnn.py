@@ -256,11 +256,13 @@ class SCRNN(nn.Module):
         cols = slice(T, T + 1) if self.last_column_only else None
         sgru = self.spatial_gru
         T1 = 1 if self.last_column_only else T + 1
-        if self.last_column_only:
-            m_obs_terms = 0.0  # the observed columns never reach the output
-        else:
+        flat_fast = self.config.fast_path and sgru.flat_shared
+        if not self.last_column_only:  # (else the observed columns never reach the output)
             M_obs = torch.cat([F_joints, F_joints.new_zeros(B, K, 3, 1)], -1)  # [B, K, 3, T+1]
-            m_obs_terms = sgru.W_m(M_obs)  # [B, K, 3 gates, 3, T+1]
+            if flat_fast:
+                observed_terms = sgru.flat_observed_terms(M_obs)  # [B*K, 3 gates * 3(T+1)]
+            else:
+                m_obs_terms = sgru.W_m(M_obs)  # [B, K, 3 gates, 3, T+1]
         use_alpha_skel_ctx = self.skel_context and self.skeleton_attention is not None
         h_a_terms_fixed = None
         if self.skel_context and self.skeleton_attention is None:
@@ -295,13 +297,17 @@ class SCRNN(nn.Module):
                 G = self._G(F_joints, alpha_skel, p_joints)  # [B, K, 3, T1]
                 O = co_attention_context(alpha_used, G, self.config.joint_context_norm)
             # 7. spatial GRU along the joint order (Eq. 17-20)
-            if self.last_column_only:
-                m_terms = sgru.W_m(p_joints[..., None], columns=cols)  # [B, K, 3, 3, 1]
-            else:
-                m_terms = m_obs_terms + sgru.W_m.last_column(p_joints)
-            pre = sgru.input_terms(m_terms, O, cols)
             Q0 = Q_carry if Q_carry is not None else p.new_zeros(B, 3, T1)
-            states = sgru.walk(pre, self.order, Q0, cols, self.config.fast_path)  # [S, B, 3, T1]
+            if flat_fast:
+                states = sgru.flat_walk(observed_terms, p_joints, O, self.order, Q0)
+            else:
+                if self.last_column_only:
+                    m_terms = sgru.W_m(p_joints[..., None], columns=cols)  # [B, K, 3, 3, 1]
+                else:
+                    m_terms = m_obs_terms + sgru.W_m.last_column(p_joints)
+                pre = sgru.input_terms(m_terms, O, cols)  # [B, K, 3 gates, 3, T1]
+                states = sgru.walk(pre, self.order, Q0, cols)
+            # states: [S, B, 3, T1], the walk's state after every step
             if self.config.q0_policy == "carry":
                 Q_carry = states[-1]
             # 8. output with the spatial confidence gate (Eq. 21-22)

@@ -133,7 +133,9 @@ def test_attention_weights_are_distributions(switches):
 def test_without_joint_attention_context_is_mean_of_other_joints(skel_ablated):
     """alpha_kl = 1: O_k = 1/(K-1) sum_{l != k} [F_a(l*, 1:T), p(l*)] (Eq. 15-16)."""
     ablation = "no-sca" if skel_ablated else "no-joint-attention"
-    config = _config(ablation=ablation, no_sca_reading="uniform_attention")
+    # the plain path: the hook reads O where SpatialLinear W_o receives it (the fast
+    # path multiplies by W_o.weight directly; test_oracle.py checks the two agree)
+    config = _config(ablation=ablation, no_sca_reading="uniform_attention", fast_path=False)
     model = _model(config)
     assert model.joint_attention is None
     assert not any(n.startswith("joint_attention") for n, _ in model.named_parameters())
@@ -155,7 +157,9 @@ def test_without_skeleton_attention_context_is_plain_mean(norm):
     """alpha^e_j = 1: h_a = (1/T) sum_j x_j (Eq. 7; the sum under "none"), the same in the
     encoder and at every decoding step; F_a = F inside the co-attention map; no
     skeleton-attention parameters exist."""
-    model = _model(_config(ablation="no-skeleton-attention", skel_context_norm=norm))
+    model = _model(
+        _config(ablation="no-skeleton-attention", skel_context_norm=norm, fast_path=False)
+    )  # plain path: the hooks see W_o's input
     assert model.skeleton_attention is None
     assert not any("skeleton_attention" in n for n, _ in model.named_parameters())
     F = _frames(model)
