@@ -68,6 +68,27 @@ def median_time(fn: Callable[[], None], repeats: int, warmup: int, device) -> tu
     return statistics.median(times), times
 
 
+def paired_times(fns: dict, repeats: int, warmup: int, device) -> dict[str, list[float]]:
+    """Wall times of several closures run in turn, ``repeats`` rounds after ``warmup``."""
+    for _ in range(warmup):
+        for fn in fns.values():
+            fn()
+    times: dict[str, list[float]] = {name: [] for name in fns}
+    for _ in range(repeats):
+        for name, fn in fns.items():
+            _sync(device)
+            t0 = time.perf_counter()
+            fn()
+            _sync(device)
+            times[name].append(time.perf_counter() - t0)
+    return times
+
+
+def median_ratio(a: list[float], b: list[float]) -> float:
+    """Median of the pairwise ratios a_i / b_i."""
+    return statistics.median(x / y for x, y in zip(a, b))
+
+
 def make_batch(cfg: BenchConfig, batch: int, device, seed: int = 0) -> torch.Tensor:
     """Smooth random normalised frames [B, T + T', 99] (the step time does not depend on
     the values, but smooth inputs keep the attention softmaxes away from edge cases)."""
@@ -136,28 +157,41 @@ def bench_config(cfg: BenchConfig, device, repeats: int, with_oracle: bool, log)
     }  # fmt: skip
     batch = make_batch(cfg, cfg.batch_size, device)
     out: dict = {"config": cfg.__dict__}
+    # SC-RNN and Res-GRU in turn (A B A B ...): a drift of the machine's speed hits both,
+    # and the ratio is the median of the per-pair ratios
+    for m in models.values():
+        m.train()
+    steps = {name: training_step_fn(m, batch, cfg) for name, m in models.items()}
+    train_times = paired_times(steps, repeats, 2, device)
+    for m in models.values():
+        m.eval()
+    lats = {name: latency_fn(m, cfg, device) for name, m in models.items()}
+    lat_times = paired_times(lats, max(repeats, 10), 3, device)
     for name, model in models.items():
-        model.train()
-        t, times = median_time(training_step_fn(model, batch, cfg), repeats, 2, device)
-        model.eval()
-        lat, lat_times = median_time(latency_fn(model, cfg, device), max(repeats, 10), 3, device)
+        t, lat = statistics.median(train_times[name]), statistics.median(lat_times[name])
         out[name] = {
             "train_step_s": t,
-            "train_step_times_s": times,
+            "train_step_times_s": train_times[name],
             "latency_ms": lat * 1e3,
             "parameters": sum(p.numel() for p in model.parameters()),
         }
         log(f"  {name:7s} train step {t * 1e3:8.1f} ms   latency (1 s ahead) {lat * 1e3:6.1f} ms")
-    out["vs_resgru"] = out["scrnn"]["train_step_s"] / out["resgru"]["train_step_s"]
-    out["latency_vs_resgru"] = out["scrnn"]["latency_ms"] / out["resgru"]["latency_ms"]
-    flops = count_flops(training_step_fn(models["scrnn"], batch, cfg))
-    out["scrnn"]["train_step_gflop"] = flops / 1e9
-    out["scrnn"]["achieved_gflops"] = flops / out["scrnn"]["train_step_s"] / 1e9
+    out["vs_resgru"] = median_ratio(train_times["scrnn"], train_times["resgru"])
+    out["latency_vs_resgru"] = median_ratio(lat_times["scrnn"], lat_times["resgru"])
+    for name, model in models.items():
+        model.train()
+        gflop = count_flops(training_step_fn(model, batch, cfg)) / 1e9
+        out[name]["train_step_gflop"] = gflop
+        out[name]["achieved_gflops"] = gflop / out[name]["train_step_s"]
+    flops = out["scrnn"]["train_step_gflop"] * 1e9
+    # the ratio of the work itself: the floor of vs_resgru at equal efficiency
+    out["flop_ratio"] = out["scrnn"]["train_step_gflop"] / out["resgru"]["train_step_gflop"]
     out["matmul_gflops"] = matmul_gflops(cfg.batch_size, cfg.hidden_size, device)
     log(f"  SC-RNN / Res-GRU: train step {out['vs_resgru']:.2f}x, latency "
-        f"{out['latency_vs_resgru']:.2f}x; SC-RNN step {flops / 1e9:.1f} GFLOP at "
-        f"{out['scrnn']['achieved_gflops']:.1f} GFLOP/s (plain [B,H]x[H,3H] matmul: "
-        f"{out['matmul_gflops']:.1f} GFLOP/s)")  # fmt: skip
+        f"{out['latency_vs_resgru']:.2f}x; FLOPs per step {flops / 1e9:.1f} vs "
+        f"{out['resgru']['train_step_gflop']:.1f} GFLOP ({out['flop_ratio']:.2f}x), achieved "
+        f"{out['scrnn']['achieved_gflops']:.1f} vs {out['resgru']['achieved_gflops']:.1f} "
+        f"GFLOP/s (plain [B,H]x[H,3H] matmul: {out['matmul_gflops']:.1f} GFLOP/s)")  # fmt: skip
     if with_oracle:
         from .oracle import oracle_forward
 

@@ -2,6 +2,7 @@
 JSON promises, measured (positive, consistent), never asserted against a time."""
 
 import json
+import statistics
 
 import pytest
 
@@ -23,10 +24,15 @@ def test_bench_report_has_the_promised_figures(tiny_configs, tmp_path):
     for key in ("speedup", "latency_ms", "vs_resgru", "latency_ms_workshop", "vs_resgru_workshop"):
         assert report[key] > 0, key
     paper = report["configs"]["paper"]
-    assert report["vs_resgru"] == paper["scrnn"]["train_step_s"] / paper["resgru"]["train_step_s"]
+    pairs = zip(paper["scrnn"]["train_step_times_s"], paper["resgru"]["train_step_times_s"])
+    assert report["vs_resgru"] == statistics.median(a / b for a, b in pairs)
     assert report["speedup"] == paper["oracle"]["train_step_s"] / paper["scrnn"]["train_step_s"]
     assert "oracle" not in report["configs"]["workshop"]  # the oracle runs on "paper" only
-    assert paper["scrnn"]["train_step_gflop"] > 0 and paper["matmul_gflops"] > 0
+    assert paper["scrnn"]["train_step_gflop"] > paper["resgru"]["train_step_gflop"] > 0
+    assert paper["flop_ratio"] == (
+        paper["scrnn"]["train_step_gflop"] / paper["resgru"]["train_step_gflop"]
+    )
+    assert paper["matmul_gflops"] > 0
     assert paper["scrnn"]["parameters"] > paper["resgru"]["parameters"] > 0
     env = report["environment"]
     assert env["device"] == "cpu" and env["threads"] >= 1 and env["torch"]
