@@ -2,7 +2,7 @@
 
     scrnn demo [--out DIR]                        the README's main job
     scrnn train --data ROOT|synthetic --model scrnn [--ablation A] [--order O] [--out DIR]
-    scrnn evaluate --model zero-velocity|RUN_DIR|CKPT --data ROOT --subject 11 [--json OUT]
+    scrnn evaluate --model zero-velocity|RUN_DIR|CKPT --data ROOT --subject 5 [--json OUT]
     scrnn predict / animate --model ... --data ... --subject ... --action ...
     scrnn data check ROOT | scrnn data synth ROOT
     scrnn bench [--json OUT]
@@ -44,6 +44,11 @@ def _windows_name(text: str) -> str:
 
 
 def _parse_value(text: str):
+    """A ``--set`` value: JSON (``32``, ``1e-3``, ``true``, ``[1, 6]``, ``null``), Python's
+    ``True`` / ``False`` / ``None``, or else the text itself."""
+    words = {"true": True, "false": False, "none": None, "null": None}
+    if text.strip().lower() in words:
+        return words[text.strip().lower()]
     try:
         return json.loads(text)
     except json.JSONDecodeError:
@@ -98,9 +103,19 @@ def build_run_config(args):
     from .config import RunConfig, TrainConfig, model_config
 
     if args.config:
-        run = RunConfig.from_dict(json.loads(Path(args.config).read_text()), where=args.config)
+        if args.model:
+            raise ConfigError("--config and --model: the config file names its model already")
+        try:
+            text = Path(args.config).read_text()
+        except OSError as e:
+            raise ConfigError(f"--config {args.config}: cannot read ({e})") from None
+        run = RunConfig.from_dict(json.loads(text), where=args.config)
     else:
-        run = RunConfig(model_config(args.model), TrainConfig())
+        run = RunConfig(model_config(args.model or "scrnn"), TrainConfig())
+    if run.model.model != "scrnn" and (args.ablation or args.order):
+        raise ConfigError(
+            f"--ablation and --order are switches of SC-RNN, not of {run.model.model}"
+        )
     model_changes, train_changes = {}, {}
     if args.ablation:
         model_changes["ablation"] = args.ablation
@@ -149,9 +164,12 @@ def cmd_train(args) -> int:
     else:
         run = build_run_config(args)
         run_dir = Path(args.out) if args.out else default_run_dir(run)
-    result = train(run, run_dir, resume=bool(args.resume), progress=not args.quiet)
-    best = "-" if result.best_val_error is None else f"{result.best_val_error:.4f}"
-    print(f"run folder: {result.run_dir} (step {result.step}, best validation {best})")
+    result = train(
+        run, run_dir, resume=bool(args.resume), progress=not args.quiet, overwrite=args.overwrite
+    )
+    if result.rank == 0:  # under torchrun, one line for the run
+        best = "-" if result.best_val_error is None else f"{result.best_val_error:.4f}"
+        print(f"run folder: {result.run_dir} (step {result.step}, best validation {best})")
     return 0
 
 
@@ -306,7 +324,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     t = sub.add_parser("train", help="train a model (a run folder with checkpoints and logs)")
     t.add_argument("--data", help="dataset root, or 'synthetic' (default)")
-    t.add_argument("--model", default="scrnn", choices=MODELS)
+    t.add_argument("--model", choices=MODELS, help="default: scrnn")
     t.add_argument("--ablation", choices=ABLATIONS)
     t.add_argument("--order", choices=ORDERS, help="joint order of the spatial GRU")
     t.add_argument("--hidden-size", type=int)
@@ -331,6 +349,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     t.add_argument("--out", help="run folder (default: runs/<model>-...)")
     t.add_argument("--resume", metavar="RUN_DIR", help="continue a run from its last checkpoint")
+    t.add_argument(
+        "--overwrite", action="store_true", help="start afresh in an --out folder that holds a run"
+    )
     t.add_argument("--quiet", action="store_true")
     t.set_defaults(func=cmd_train)
 

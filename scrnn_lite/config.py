@@ -57,6 +57,28 @@ CHOICES: dict[str, tuple] = {
 }
 
 
+_TYPES = {"str": str, "bool": bool, "int": int, "float": float, "None": type(None)}
+
+
+def _check_type(f: dataclasses.Field, value) -> None:
+    """The value of a field has its annotated type (``int | None``, ``tuple[int, ...]``...):
+    a value from JSON or the command line of the wrong kind gets a message naming the key,
+    not a failure deep inside the model. An int is accepted for a float."""
+    allowed = []
+    for part in str(f.type).split("|"):
+        part = part.strip()
+        allowed.append(tuple if part.startswith("tuple") else _TYPES[part])
+    ok = any(
+        (t is float and isinstance(value, int | float) and not isinstance(value, bool))
+        or (t is int and isinstance(value, int) and not isinstance(value, bool))
+        or (t not in (int, float) and isinstance(value, t))
+        for t in allowed
+    )
+    if not ok:
+        names = " or ".join(str(f.type).replace("tuple[int, ...]", "list of int").split(" | "))
+        raise ConfigError(f"{f.name} = {value!r} is not valid; expected {names}")
+
+
 class _Serializable:
     """to_dict / from_dict / JSON with a clear error for unknown keys and bad values."""
 
@@ -88,6 +110,7 @@ class _Serializable:
 
     def _check(self) -> None:
         for f in dataclasses.fields(self):
+            _check_type(f, getattr(self, f.name))
             if f.name in CHOICES:
                 v = getattr(self, f.name)
                 if v is None and f.default is None:

@@ -159,11 +159,16 @@ def resolve_device(name: str) -> torch.device:
 
 @dataclass
 class TrainResult:
+    """Where a run ended: its folder, its step, the best and last validation errors
+    (mean Euler-angle error in radians over the model's horizons; None without
+    validation), the log rows, and the process's rank (0 when alone)."""
+
     run_dir: Path
     step: int
     best_val_error: float | None
     last_val_error: float | None
     log: list[dict] = field(default_factory=list)
+    rank: int = 0
 
 
 def learning_rate(step: int, cfg) -> float:
@@ -213,6 +218,7 @@ class Trainer:
         progress: bool = True,
         dataset=None,
         on_validation: Callable[[int, float], None] | None = None,
+        overwrite: bool = False,
     ):
         self.run_cfg, self.cfg = run, run.train
         self.run_dir = Path(run_dir)
@@ -233,6 +239,12 @@ class Trainer:
             raise ConfigError(
                 f"model.n_observed = {run.model.n_observed} but train.n_observed = "
                 f"{cfg.n_observed}; they must agree"
+            )
+        self.fresh_start = not resume
+        if not resume and not overwrite and (self.run_dir / LAST).is_file():
+            raise ConfigError(
+                f"{self.run_dir} holds a run already ({LAST}); continue it with --resume "
+                f"{self.run_dir}, start afresh with --overwrite, or choose another --out"
             )
         ckpt = self._resume_checkpoint() if resume else None
         if ckpt is not None:
@@ -471,6 +483,9 @@ class Trainer:
         cfg = self.cfg
         if self.dist.is_main:
             self.run_dir.mkdir(parents=True, exist_ok=True)
+            if self.fresh_start:  # nothing of an overwritten run may be taken for this one's
+                for name in (LAST, BEST, "metrics.json", "loss.png"):
+                    (self.run_dir / name).unlink(missing_ok=True)
             self._write_meta()
             self._rewrite_log()
         self._last_saved_step = self.step
@@ -479,8 +494,12 @@ class Trainer:
                 self.validate()
             self.save(LAST)
             self._finish() if self.dist.is_main else None
-            return TrainResult(self.run_dir, self.step, self.best_val_or_none, self.last_val,
-                               self.log_rows)  # fmt: skip
+            return self._result()
+        if self.step >= cfg.iterations and self.dist.is_main:
+            self._print(
+                f"{self.run_dir} is at step {self.step} of {cfg.iterations} already; "
+                "nothing to train (give more iterations to continue)"
+            )
         bar = None
         if self.progress and self.dist.is_main:
             from tqdm.auto import tqdm
@@ -513,8 +532,11 @@ class Trainer:
             if self.dist.is_main:
                 self._finish()
         self.dist.barrier()
+        return self._result()
+
+    def _result(self) -> TrainResult:
         return TrainResult(self.run_dir, self.step, self.best_val_or_none, self.last_val,
-                           self.log_rows)  # fmt: skip
+                           self.log_rows, self.dist.rank)  # fmt: skip
 
     @property
     def best_val_or_none(self) -> float | None:
@@ -530,9 +552,16 @@ def train(
     resume: bool = False,
     progress: bool = True,
     dataset=None,
+    overwrite: bool = False,
 ) -> TrainResult:
-    """Train ``run`` into ``run_dir`` (or continue it with ``resume=True``)."""
-    trainer = Trainer(run, run_dir, resume=resume, progress=progress, dataset=dataset)
+    """Train ``run`` into ``run_dir`` (or continue it with ``resume=True``).
+
+    ``dataset`` (a :class:`~data_tools.h36m.H36MDataset` or an in-memory dataset)
+    replaces ``run.train.data``; a folder that holds a run is refused unless ``resume``
+    or ``overwrite``.
+    """
+    trainer = Trainer(run, run_dir, resume=resume, progress=progress, dataset=dataset,
+                      overwrite=overwrite)  # fmt: skip
     try:
         return trainer.run()
     finally:

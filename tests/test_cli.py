@@ -387,3 +387,50 @@ def test_evaluate_zero_velocity_on_s11_matches_the_reference(capsys, h36m_root, 
         want_mm = json.loads(mpjpe.read_text())
         for ms, v in want_mm["average"].items():
             assert math.isclose(got["mpjpe_mm"]["average"][ms], v, abs_tol=1e-3), ms
+
+
+# --- mistakes a user makes ------------------------------------------------------------
+
+
+def test_training_into_a_folder_that_holds_a_run_is_refused(capsys, trained, tmp_path):
+    run_dir = tmp_path / "kept"
+    shutil.copytree(trained, run_dir)
+    before = (run_dir / LAST).read_bytes()
+    code, _, err = run_cli(capsys, "train", *TINY, "--iterations", "1", "--out", run_dir)
+    assert code == 2 and "--resume" in assert_one_line_error(err, "train")
+    assert (run_dir / LAST).read_bytes() == before  # the old run is untouched
+    code, _, err = run_cli(capsys, "train", *TINY, "--iterations", "1", "--out", run_dir,
+                           "--overwrite", "--validation-subject", "-1")  # fmt: skip
+    assert code == 0, err
+    assert load_checkpoint(run_dir)["step"] == 1
+    assert not (run_dir / "best.pt").exists()  # nothing of the old run is left to be taken
+
+
+@pytest.mark.parametrize("text", ["False", "false", "FALSE"])
+def test_set_reads_python_and_json_booleans(capsys, tmp_path, text):
+    from scrnn_lite.cli import _parse_value
+
+    assert _parse_value(text) is False
+    assert _parse_value("None") is None and _parse_value("[1, 6]") == [1, 6]
+
+
+@pytest.mark.parametrize(
+    "setting, named",
+    [("model.residual=no", "residual"), ("model.hidden_size=abc", "hidden_size"),
+     ("train.learning_rate=1e-3x", "learning_rate"), ("model.hidden_size=32.5", "hidden_size")],
+)  # fmt: skip
+def test_a_value_of_the_wrong_type_is_exit_2_naming_the_key(capsys, tmp_path, setting, named):
+    code, _, err = run_cli(capsys, "train", *TINY, "--out", tmp_path / "x", "--set", setting)
+    assert code == 2 and named in assert_one_line_error(err, "train")
+
+
+def test_sc_rnn_switches_on_a_baseline_are_refused(capsys, tmp_path):
+    code, _, err = run_cli(capsys, "train", "--model", "resgru", "--ablation", "no-sca",
+                           "--out", tmp_path / "x", "--quiet")  # fmt: skip
+    assert code == 2 and "resgru" in assert_one_line_error(err, "train")
+
+
+def test_config_file_and_model_flag_together_are_refused(capsys, trained, tmp_path):
+    code, _, err = run_cli(capsys, "train", "--config", trained / "config.json", "--model",
+                           "resgru", "--out", tmp_path / "x", "--quiet")  # fmt: skip
+    assert code == 2 and "--config" in assert_one_line_error(err, "train")
