@@ -97,7 +97,10 @@ def compute_stats(
     subjects = list(subjects)
     chunks = [frames for _, frames in dataset.iter_recordings(subjects, actions, rate=50)]
     if not chunks:
+        which = "" if actions is None else f" and actions {list(actions)}"
         raise DataError(
-            f"{dataset.root}: no recordings of subjects {subjects} to compute statistics from"
+            f"{dataset.root}: no recordings of subjects {subjects}{which} to compute "
+            f"statistics from (the dataset has subjects {dataset.subjects}, actions "
+            f"{dataset.actions()})"
         )
     return stats_from_frames(np.concatenate(chunks))

@@ -116,6 +116,13 @@ def load_windows(
         present = set(dataset.actions())
         actions = [a for a in ACTIONS if a in present]
     actions = list(actions)
+    known = set(ACTIONS) | set(dataset.actions())
+    unknown = [a for a in actions if a not in known]
+    if unknown:
+        raise DataError(
+            f"unknown action(s) {unknown}; the actions are {list(ACTIONS)} (this dataset "
+            f"holds {dataset.actions()})"
+        )
     scored, unscored = {}, {}
     for action in actions:
         missing = [
@@ -176,6 +183,9 @@ METRICS = {"euler": euler_errors, "mpjpe_mm": mpjpe_errors}
 def zero_velocity(observed: np.ndarray, horizon: int) -> np.ndarray:
     """The zero-velocity predictor: every future frame equals the last observed frame."""
     return np.repeat(observed[:, -1:], horizon, axis=1)
+
+
+zero_velocity.name = "zero-velocity"  # the row name tables give it
 
 
 # --- results -------------------------------------------------------------------------
@@ -305,7 +315,7 @@ def results_table(
     all_actions = [a for a in ACTIONS if any(a in r.actions for r in results.values())]
     all_actions += sorted({a for r in results.values() for a in r.actions} - set(all_actions))
     actions = all_actions if actions is None else list(actions)
-    unit = "" if first.metric == "euler" else " (mm)"
+    unit = " (rad)" if first.metric == "euler" else " (mm)"
     head = "| action | method | " + " | ".join(f"{ms}ms" for ms in horizons) + " |"
     rule = "|---|---|" + "---:|" * len(horizons)
     lines = [

@@ -178,8 +178,11 @@ def evaluate(
     name: str = "",
     protocol_windows: protocol.ProtocolWindows | None = None,
 ) -> dict[str, protocol.ProtocolResult]:
-    """Score ``predictor`` with the protocol on ``subject`` (Euler MAE and MPJPE)."""
+    """Score ``predictor`` with the protocol on ``subject``: the Euler-angle error (rad,
+    the paper's "mean angle error") and MPJPE (mm), keyed ``"euler"`` and ``"mpjpe_mm"``.
+    The table row is ``name``, else the predictor's own ``name``."""
     w = protocol_windows or protocol.load_windows(dataset, subject, actions, windows)
+    name = name or getattr(predictor, "name", "")
     return protocol.score(predictor, w, tuple(horizons_ms), metrics, name=name)
 
 
@@ -219,8 +222,10 @@ def paper_comparison(result: protocol.ProtocolResult, digits: int = 2) -> str:
     tables = paper_tables()
     hz = result.horizons_ms
     head = "| action | row | " + " | ".join(f"{ms}ms" for ms in hz) + " |"
+    n_actions = len(result.actions)
     lines = [
-        f"Measured on subject {result.subject} ({result.windows}); paper: subject 5, 8 windows.",
+        f"Measured on subject {result.subject} ({result.windows}, {n_actions} actions); "
+        "paper: subject 5, 8 windows, 15 actions (Table 4 lists 14).",
         "",
         head,
         "|---|---|" + "---:|" * len(hz),
@@ -247,7 +252,7 @@ def paper_comparison(result: protocol.ProtocolResult, digits: int = 2) -> str:
         if measured_name == "zero-velocity" and zv:
             lines.append(f"| {action} | zero-velocity (Martinez 2017, S5) | " + cells(zv) + " |")
     avg = {str(k): v for k, v in result.average.items()}
-    lines.append(f"| **average** | {measured_name} (measured) | " + cells(avg) + " |")
+    lines.append(f"| **average ({n_actions})** | {measured_name} (measured) | " + cells(avg) + " |")
     for row, vals in tables["table3"].items():
         lines.append(f"| **average** | {row} (paper, Table 3) | " + cells(vals) + " |")
     return "\n".join(lines)

@@ -68,8 +68,17 @@ class AttentionRecord:
 class SCRNN(nn.Module):
     """The SC-RNN predictor: normalised frames [B, T, 99] and a horizon -> [B, horizon, 99].
 
-    ``used_dims`` are the modelled dims of the normalisation statistics (default: the 54
-    that move in Human3.6M); ``config`` holds every switch (see :class:`ModelConfig`).
+    ``SCRNN(config, used_dims)``: ``config`` holds every switch (see
+    :class:`~scrnn_lite.config.ModelConfig`); ``used_dims`` are the modelled dims of the
+    normalisation statistics (``NormStats.used_dims``; default: the 54 that move in
+    Human3.6M). Inputs and outputs are z-scored with the training statistics
+    (:class:`~data_tools.normalization.NormStats`): to predict raw exponential maps, wrap
+    the model in :class:`~scrnn_lite.evaluate.ModelPredictor`, or restore a trained one
+    with ``load_run(run_dir).predictor()``.
+
+    >>> model = SCRNN(ModelConfig(hidden_size=64))
+    >>> model(torch.zeros(2, 50, 99), horizon=10).shape
+    torch.Size([2, 10, 99])
     """
 
     def __init__(self, config: ModelConfig, used_dims: np.ndarray | None = None):

@@ -129,7 +129,8 @@ def test_evaluate_compare_paper_prints_table_3(capsys):
     zv = tables["zero_velocity_martinez2017"]["walking"]
     cells = " | ".join(f"{zv[str(ms)]:.2f}" for ms in protocol.SHORT_TERM_MS)
     assert f"| walking | zero-velocity (Martinez 2017, S5) | {cells} |" in stdout
-    assert "Measured on subject 5 (srnn8); paper: subject 5" in stdout
+    assert "Measured on subject 5 (srnn8, 4 actions); paper: subject 5" in stdout
+    assert "| **average (4)** | zero-velocity (measured) |" in stdout
 
 
 def test_evaluate_of_a_bad_horizon_is_exit_2(capsys):

@@ -214,3 +214,25 @@ def test_display_names_match_the_paper_rows():
     for name in ("SC-RNN", "SC-RNN w/o SCA", "SC-RNN w/o skeleton attention",
                  "SC-RNN w/o joint attention"):  # fmt: skip
         assert name in table3
+
+
+def test_rows_are_named_after_the_predictor():
+    from data_tools.dataset import synthetic_dataset
+
+    data = synthetic_dataset(0, subjects=(5,), actions=("walking",))
+    res = evaluate(zero_velocity_predictor(), data, subject=5, metrics=("euler",))
+    assert res["euler"].name == "zero-velocity"
+    assert "| walking | zero-velocity |" in res["euler"].to_markdown()
+    assert "(rad)" in res["euler"].to_markdown()
+
+
+def test_a_misspelled_action_is_an_error_naming_it():
+    from data_tools.dataset import synthetic_dataset
+    from data_tools.errors import DataError
+    from data_tools.protocol import load_windows
+
+    data = synthetic_dataset(0, subjects=(5,), actions=("walking",))
+    with pytest.raises(DataError, match="walkin"):
+        load_windows(data, 5, ["walkin"])
+    # a known action the dataset lacks is unscored, with the reason, not an error
+    assert "smoking" in load_windows(data, 5, ["walking", "smoking"]).unscored

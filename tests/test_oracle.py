@@ -33,9 +33,10 @@ def _config(**switches) -> ModelConfig:
 def _model(config: ModelConfig, seed: int = 0) -> SCRNN:
     """A float64 model whose every parameter is redrawn from an explicit generator.
 
-    The defaults leave several biases at zero (b_e, b_c, B); drawing them all makes every
-    term of every equation count. Scales follow the default init (1/sqrt(fan-in) for
-    matrices) so that gates and softmaxes stay away from saturation.
+    Drawing every parameter from one explicit generator (biases included, at a larger
+    scale than their default init) makes every term of every equation count. Scales follow
+    the default init (1/sqrt(fan-in) for matrices) so that gates and softmaxes stay away
+    from saturation.
     """
     with torch.random.fork_rng():
         torch.manual_seed(seed)
@@ -241,3 +242,21 @@ def test_oracle_disagrees_with_a_changed_model():
         model.spatial_gru.W_q.weight[1, 0, 0] += 0.5  # one entry of W_rq
     after, _ = oracle_forward(model, F, HORIZON)
     assert (before - after).abs().max() > 1e-6
+
+
+# ------------------------------------------------------- inference (no autograd) paths
+
+
+@pytest.mark.parametrize("fast_path", [True, False])
+@pytest.mark.parametrize("reading", ["flatten", "left3x3", "per_column"])
+def test_oracle_agrees_without_autograd(reading, fast_path):
+    """Under ``torch.no_grad`` the model takes other code paths (the walk keeps nothing for
+    a backward pass; the stacked state weight is cached): same outputs as the oracle,
+    twice in a row (the second call served from the cache)."""
+    model = _model(_config(spatial_weights=reading, fast_path=fast_path))
+    F, _, _ = _inputs(model)
+    with torch.no_grad():
+        expected, _ = oracle_forward(model, F, HORIZON)
+        for _ in range(2):
+            got, _ = model.forward_pose(F, HORIZON)
+            torch.testing.assert_close(got, expected, atol=ATOL, rtol=RTOL)
