@@ -44,12 +44,14 @@ class FlatWalk(torch.autograd.Function):
         states = Q0.new_empty(S, B, n)  # Q_1 .. Q_S
         ZR = Q0.new_empty(S, B, 2 * n)  # sigma(a_s) = [Z_s, R_s]
         C = Q0.new_empty(S, B, n)  # C_s
+        # per-step views made once (indexing inside the loop costs an operation each time)
+        steps = zip(zr_pre.unbind(0), c_pre.unbind(0), ZR.unbind(0), ZR[..., :n].unbind(0),
+                    ZR[..., n:].unbind(0), C.unbind(0), states.unbind(0))  # fmt: skip
         Q = Q0
-        for s in range(S):
-            torch.sigmoid(torch.addmm(zr_pre[s], Q, W_q), out=ZR[s])
-            Z, R = ZR[s, :, :n], ZR[s, :, n:]
-            torch.tanh(torch.addmm(c_pre[s], R * Q, W_c), out=C[s])
-            Q = torch.lerp(Q, C[s], Z, out=states[s])  # (1 - Z) * Q + Z * C
+        for a, c_in, zr, Z, R, c, q in steps:
+            torch.sigmoid(torch.addmm(a, Q, W_q), out=zr)
+            torch.tanh(torch.addmm(c_in, R * Q, W_c), out=c)
+            Q = torch.lerp(Q, c, Z, out=q)  # (1 - Z) * Q + Z * C
         ctx.save_for_backward(Q0, W_q, W_c, order, states, ZR, C)
         ctx.K = pre_zr.shape[1]
         return states
@@ -69,14 +71,17 @@ class FlatWalk(torch.autograd.Function):
         d_a = torch.empty_like(ZR)  # [S, B, 2n]
         d_c = torch.empty_like(C)  # [S, B, n]
         W_qT, W_cT = W_q.T, W_c.T
+        steps = zip(g_states.unbind(0), dc_by_g.unbind(0), dz_by_g.unbind(0),
+                    dr_by_dRQ.unbind(0), carry.unbind(0), R.unbind(0), d_a.unbind(0),
+                    d_a[..., :n].unbind(0), d_a[..., n:].unbind(0), d_c.unbind(0))  # fmt: skip
         g = torch.zeros_like(Q0)
-        for s in range(S - 1, -1, -1):
-            g = g + g_states[s]  # total gradient of Q_s
-            torch.mul(g, dc_by_g[s], out=d_c[s])
-            dRQ = d_c[s] @ W_cT
-            torch.mul(g, dz_by_g[s], out=d_a[s, :, :n])
-            torch.mul(dRQ, dr_by_dRQ[s], out=d_a[s, :, n:])
-            g = torch.addmm(torch.addcmul(g * carry[s], dRQ, R[s]), d_a[s], W_qT)
+        for g_out, dc_g, dz_g, dr_dRQ, carry_s, R_s, da, da_z, da_r, dc in reversed(list(steps)):
+            g = g + g_out  # total gradient of Q_s
+            torch.mul(g, dc_g, out=dc)
+            dRQ = dc @ W_cT
+            torch.mul(g, dz_g, out=da_z)
+            torch.mul(dRQ, dr_dRQ, out=da_r)
+            g = torch.addmm(torch.addcmul(g * carry_s, dRQ, R_s), da, W_qT)
         RQ = R * prev
         d_Wq = prev.reshape(S * B, n).T @ d_a.reshape(S * B, 2 * n)
         d_Wc = RQ.reshape(S * B, n).T @ d_c.reshape(S * B, n)
