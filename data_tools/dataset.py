@@ -7,15 +7,14 @@ Both kinds answer the same questions (``subjects``, ``actions()``, ``has``, ``lo
 from __future__ import annotations
 
 import os
-from collections.abc import Iterable, Iterator
 
 import numpy as np
 
 from .errors import DataError
-from .h36m import ACTIONS, SUBS, H36MDataset, RecordingId, subsample
+from .h36m import ACTIONS, H36MDataset, RecordingId, RecordingSet, subsample
 
 
-class MemoryDataset:
+class MemoryDataset(RecordingSet):
     """Recordings held in memory: ``{(subject, action, sub): frames [N, 99] at 50 Hz}``."""
 
     def __init__(self, recordings: dict[tuple[int, str, int], np.ndarray], name: str = "memory"):
@@ -44,24 +43,6 @@ class MemoryDataset:
                 f"{self.root}: recording {RecordingId(subject, action, sub)} not found"
             ) from None
         return subsample(frames, rate)
-
-    def missing(self, subjects: Iterable[int], actions: Iterable[str]) -> list[RecordingId]:
-        return [
-            RecordingId(s, a, k)
-            for s in subjects
-            for a in actions
-            for k in SUBS
-            if not self.has(s, a, k)
-        ]
-
-    def iter_recordings(
-        self, subjects: Iterable[int], actions: Iterable[str] | None = None, rate: int = 25
-    ) -> Iterator[tuple[RecordingId, np.ndarray]]:
-        for s in subjects:
-            for a in actions if actions is not None else self.actions(s):
-                for k in SUBS:
-                    if self.has(s, a, k):
-                        yield RecordingId(s, a, k), self.load(s, a, k, rate)
 
 
 def synthetic_dataset(seed: int = 0, **kwargs) -> MemoryDataset:

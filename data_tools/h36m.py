@@ -202,7 +202,32 @@ class RecordingId:
         return f"S{self.subject}/{self.action}_{self.sub}"
 
 
-class H36MDataset:
+class RecordingSet:
+    """What every dataset answers from ``subjects``, ``actions()``, ``has`` and ``load``:
+    the missing recordings and an iteration over the present ones."""
+
+    def missing(self, subjects: Iterable[int], actions: Iterable[str]) -> list[RecordingId]:
+        """The recordings of ``subjects`` x ``actions`` x subs 1, 2 that are absent."""
+        return [
+            RecordingId(s, a, k)
+            for s in subjects
+            for a in actions
+            for k in SUBS
+            if not self.has(s, a, k)
+        ]
+
+    def iter_recordings(
+        self, subjects: Iterable[int], actions: Iterable[str] | None = None, rate: int = 25
+    ) -> Iterator[tuple[RecordingId, np.ndarray]]:
+        """Every present recording of ``subjects`` x ``actions`` x subs 1, 2."""
+        for s in subjects:
+            for a in actions if actions is not None else self.actions(s):
+                for k in SUBS:
+                    if self.has(s, a, k):
+                        yield RecordingId(s, a, k), self.load(s, a, k, rate)
+
+
+class H36MDataset(RecordingSet):
     """A folder ``ROOT/S{n}/{action}_{sub}.txt[.gz]`` of Human3.6M (or synthetic) recordings.
 
     >>> ds = H36MDataset("data/h3.6m/dataset")          # doctest: +SKIP
@@ -262,15 +287,6 @@ class H36MDataset:
     def has(self, subject: int, action: str, sub: int) -> bool:
         return self.path(subject, action, sub) is not None
 
-    def missing(self, subjects: Iterable[int], actions: Iterable[str]) -> list[RecordingId]:
-        return [
-            RecordingId(s, a, k)
-            for s in subjects
-            for a in actions
-            for k in SUBS
-            if not self.has(s, a, k)
-        ]
-
     def read(self, subject: int, action: str, sub: int) -> Recording:
         """Parse one recording at 50 Hz (through the cache), remembering its digest."""
         p = self.path(subject, action, sub)
@@ -287,16 +303,6 @@ class H36MDataset:
     def load(self, subject: int, action: str, sub: int, rate: int = 25) -> np.ndarray:
         """Frames of one recording [N, 99] at ``rate`` Hz (25: lines 0, 2, 4, ...)."""
         return subsample(self.read(subject, action, sub).frames, rate)
-
-    def iter_recordings(
-        self, subjects: Iterable[int], actions: Iterable[str] | None = None, rate: int = 25
-    ) -> Iterator[tuple[RecordingId, np.ndarray]]:
-        """Every present recording of ``subjects`` x ``actions`` x subs 1, 2."""
-        for s in subjects:
-            for a in actions if actions is not None else self.actions(s):
-                for k in SUBS:
-                    if self.has(s, a, k):
-                        yield RecordingId(s, a, k), self.load(s, a, k, rate)
 
     def _note_digest(self, rid: RecordingId, digest: str) -> None:
         self._digests[rid] = digest

@@ -424,6 +424,22 @@ def _paper17_labels(k: int) -> list[str]:
     return [str(i + 1) for i in range(k)]
 
 
+def _label_heatmap(ax, im, xlabel: str, ylabel: str, title: str, colorbar: bool, unit: str):
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    if colorbar:
+        ax.figure.colorbar(im, ax=ax, label=unit)
+    return ax
+
+
+def _joint_names(joint_names, k: int, what: str) -> list[str]:
+    names = list(joint_names) if joint_names is not None else _paper17_labels(k)
+    if len(names) != k:
+        raise DataError(f"joint_names: {len(names)} names for {what}")
+    return names
+
+
 def plot_skeleton_attention(alpha_skel, ax=None, *, colorbar: bool = True):
     """Skeleton-attention weights ``alpha^e`` (Eq. 6) of one sample: [T', T] heatmap.
 
@@ -446,12 +462,9 @@ def plot_skeleton_attention(alpha_skel, ax=None, *, colorbar: bool = True):
         a, aspect="auto", interpolation="nearest", cmap="viridis", vmin=0.0,
         extent=(0.5, n_obs + 0.5, n_dec + 0.5, 0.5),
     )  # fmt: skip
-    ax.set_xlabel("observed frame j (1 = oldest, T = latest)")
-    ax.set_ylabel("decoding step t'")
-    ax.set_title(r"skeleton attention $\alpha^e_j$ (Eq. 6)")
-    if colorbar:
-        ax.figure.colorbar(im, ax=ax, label="weight")
-    return ax
+    return _label_heatmap(ax, im, "observed frame j (1 = oldest, T = latest)",
+                          "decoding step t'", r"skeleton attention $\alpha^e_j$ (Eq. 6)",
+                          colorbar, "weight")  # fmt: skip
 
 
 def plot_joint_attention(alpha_joint, joint_names=None, ax=None, *, colorbar: bool = True):
@@ -469,9 +482,7 @@ def plot_joint_attention(alpha_joint, joint_names=None, ax=None, *, colorbar: bo
     k = a.shape[0]
     if a.shape != (k, k):
         raise DataError(f"alpha_joint: expected a square [K, K] array, got {a.shape}")
-    names = list(joint_names) if joint_names is not None else _paper17_labels(k)
-    if len(names) != k:
-        raise DataError(f"joint_names: {len(names)} names for K = {k} joints")
+    names = _joint_names(joint_names, k, f"K = {k} joints")
     ax = ax if ax is not None else _new_axes((6.0, 5.0))
     from matplotlib import colormaps
 
@@ -480,12 +491,15 @@ def plot_joint_attention(alpha_joint, joint_names=None, ax=None, *, colorbar: bo
     im = ax.imshow(masked, cmap=cmap, interpolation="nearest", vmin=0.0)
     ax.set_xticks(range(k), names, rotation=90, fontsize=7)
     ax.set_yticks(range(k), names, fontsize=7)
-    ax.set_xlabel("key joint l")
-    ax.set_ylabel("query joint k")
-    ax.set_title(r"joint attention $\alpha_{kl}$ (Eq. 14)")
-    if colorbar:
-        ax.figure.colorbar(im, ax=ax, label="weight")
-    return ax
+    return _label_heatmap(
+        ax,
+        im,
+        "key joint l",
+        "query joint k",
+        r"joint attention $\alpha_{kl}$ (Eq. 14)",
+        colorbar,
+        "weight",
+    )
 
 
 def plot_gamma(gamma, ax=None, joint_names=None, *, colorbar: bool = True):
@@ -507,20 +521,20 @@ def plot_gamma(gamma, ax=None, joint_names=None, *, colorbar: bool = True):
     )  # fmt: skip
     if d % 3 == 0:
         k = d // 3
-        names = list(joint_names) if joint_names is not None else _paper17_labels(k)
-        if len(names) != k:
-            raise DataError(f"joint_names: {len(names)} names for d = {d} = 3 x {k}")
+        names = _joint_names(joint_names, k, f"d = {d} = 3 x {k}")
         for b in range(1, k):
             ax.axvline(3 * b - 0.5, color="white", lw=0.5)
         ax.set_xticks([3 * i + 1 for i in range(k)], names, rotation=90, fontsize=7)
-        ax.set_xlabel("output dimension (joint)")
-    else:
-        ax.set_xlabel("output dimension")
-    ax.set_ylabel("decoding step t'")
-    ax.set_title(r"spatial confidence gate $\gamma_{t'}$ (Eq. 22)")
-    if colorbar:
-        ax.figure.colorbar(im, ax=ax, label="gamma")
-    return ax
+    xlabel = "output dimension (joint)" if d % 3 == 0 else "output dimension"
+    return _label_heatmap(
+        ax,
+        im,
+        xlabel,
+        "decoding step t'",
+        r"spatial confidence gate $\gamma_{t'}$ (Eq. 22)",
+        colorbar,
+        "gamma",
+    )
 
 
 # --- curves --------------------------------------------------------------------------
