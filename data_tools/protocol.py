@@ -234,7 +234,7 @@ class ProtocolResult:
             out["model"] = self.name
         return out
 
-    def to_markdown(self, digits: int | None = None, rows: str = "actions") -> str:
+    def to_markdown(self, digits: int | None = None) -> str:
         """The paper's layout: one row per action (Table 4) and the average (Table 3)."""
         digits = digits if digits is not None else (2 if self.metric == "euler" else 1)
         return results_table({self.name or "model": self}, digits=digits)

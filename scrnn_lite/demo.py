@@ -30,8 +30,6 @@ import json
 import time
 from pathlib import Path
 
-import numpy as np
-
 from data_tools import protocol
 from data_tools.dataset import synthetic_dataset
 
@@ -145,9 +143,3 @@ def run_demo(out: Path, iterations: int | None = None, seed: int = 0, progress: 
         f"runs/ ({time.perf_counter() - t0:.0f} s)"
     )
     return euler
-
-
-def main_verdict(euler) -> bool:
-    """True when SC-RNN beats zero-velocity on walking at 400 ms (the demo's claim)."""
-    return bool(np.less(euler["SC-RNN"].actions["walking"][400],
-                        euler["zero-velocity"].actions["walking"][400]))  # fmt: skip

@@ -493,7 +493,8 @@ class Trainer:
             if self.step == 0:
                 self.validate()
             self.save(LAST)
-            self._finish() if self.dist.is_main else None
+            if self.dist.is_main:
+                self._finish()
             return self._result()
         if self.step >= cfg.iterations and self.dist.is_main:
             self._print(
