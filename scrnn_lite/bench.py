@@ -117,7 +117,7 @@ def training_step_fn(model, batch, cfg: BenchConfig, forward=None):
 def latency_fn(model, cfg: BenchConfig, device):
     x = make_batch(cfg, 1, device)[:, : cfg.n_observed]
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def predict():
         model(x, LATENCY_FRAMES)
 

@@ -11,6 +11,7 @@ gates; the properties ``W_zx``, ``W_rx`` ... give the paper's individual matrice
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import torch
 from torch import nn
@@ -293,13 +294,33 @@ class SpatialGRU(nn.Module):
         W_m = self.W_m.weight.reshape(3 * n, n)
         return torch.addmm(self.bias().reshape(3 * n), M_obs.reshape(B * K, n), W_m.T)
 
+    def flat_weights(self, order: tuple[int, ...], device=None) -> FlatWeights:
+        """The weights of :meth:`flat_walk` in the layout its matmuls take, made once per
+        forward pass instead of once per predicted frame."""
+        n = 3 * self.T1
+        last = torch.arange(3, device=device) * self.T1 + (self.T1 - 1)  # inputs of column T+1
+        W_o_zr = W_o_c = None
+        if self.context:
+            W_o = self.W_o.weight.reshape(-1, n)  # [2n | 3n, n]
+            W_o_zr = W_o[: 2 * n].T
+            W_o_c = W_o[2 * n :].T if self.context_in_candidate else None
+        return FlatWeights(
+            W_m_last=self.W_m.weight.reshape(3 * n, n)[:, last].T,  # [3, 3n]
+            W_o_zr=W_o_zr,
+            W_o_c=W_o_c,
+            # contiguous: the walk's matmuls run on [n, 2n] rows (and C needs them so)
+            W_q=self.W_q.weight.reshape(2 * n, n).T.contiguous(),  # [W_zq; W_rq]^T
+            W_c=self.W_cq.weight.reshape(n, n).T.contiguous(),  # W_cq^T
+            order=torch.as_tensor(order, device=device),
+        )
+
     def flat_walk(
         self,
         observed_terms: torch.Tensor,  # [B*K, 3n] from flat_observed_terms
         p_joints: torch.Tensor,  # [B, K, 3]  the current pose, last column of every M_k
         O: torch.Tensor | None,  # [B, K, 3, T1]  co-attention context, or None
-        order: tuple[int, ...],
         Q0: torch.Tensor,  # [B, 3, T1]
+        weights: FlatWeights,  # from flat_weights
     ) -> torch.Tensor:
         """:meth:`input_terms` and :meth:`walk` for the shared "flatten" reading, on the
         flattened states ``vec(Q)`` [B, n]: the same Eq. 17-20 with each sum of terms done
@@ -310,23 +331,34 @@ class SpatialGRU(nn.Module):
         B, K, _ = p_joints.shape
         T1 = self.T1
         n = 3 * T1
-        last = torch.arange(3, device=p_joints.device) * T1 + (T1 - 1)  # inputs of column T+1
-        W_m_last = self.W_m.weight.reshape(3 * n, n)[:, last]  # [3n, 3]
-        pre = torch.addmm(observed_terms, p_joints.reshape(B * K, 3), W_m_last.T)  # [BK, 3n]
-        pre_zr, pre_c = pre[:, : 2 * n], pre[:, 2 * n :]
+        pre = torch.addmm(observed_terms, p_joints.reshape(B * K, 3), weights.W_m_last)
+        pre_zr, pre_c = pre[:, : 2 * n], pre[:, 2 * n :]  # [BK, 2n], [BK, n]
         if O is not None and self.context:
-            W_o = self.W_o.weight.reshape(-1, n)  # [2n | 3n, n]
             O_flat = O.reshape(B * K, n)
-            pre_zr = torch.addmm(pre_zr, O_flat, W_o[: 2 * n].T)
+            pre_zr = torch.addmm(pre_zr, O_flat, weights.W_o_zr)
             if self.context_in_candidate:
-                pre_c = torch.addmm(pre_c, O_flat, W_o[2 * n :].T)
-        W_q = self.W_q.weight.reshape(2 * n, n).T  # [n, 2n]  [W_zq; W_rq]^T
-        W_c = self.W_cq.weight.reshape(n, n).T  # [n, n]
-        steps = torch.as_tensor(order, device=p_joints.device)
+                pre_c = torch.addmm(pre_c, O_flat, weights.W_o_c)
         states = flat_walk(
-            pre_zr.reshape(B, K, 2 * n), pre_c.reshape(B, K, n), Q0.reshape(B, n), W_q, W_c, steps
+            pre_zr.reshape(B, K, 2 * n),
+            pre_c.reshape(B, K, n),
+            Q0.reshape(B, n),
+            weights.W_q,
+            weights.W_c,
+            weights.order,
         )
-        return states.reshape(len(order), B, 3, T1)
+        return states.reshape(len(weights.order), B, 3, T1)
+
+
+class FlatWeights(NamedTuple):
+    """The shared "flatten" spatial GRU's weights as :meth:`SpatialGRU.flat_walk` uses
+    them (n = 3(T+1))."""
+
+    W_m_last: torch.Tensor  # [3, 3n]  column T+1 of M -> every gate
+    W_o_zr: torch.Tensor | None  # [n, 2n]  O -> Z, R
+    W_o_c: torch.Tensor | None  # [n, n]  O -> C (joint_context_in_candidate)
+    W_q: torch.Tensor  # [n, 2n]  [W_zq; W_rq]^T
+    W_c: torch.Tensor  # [n, n]  W_cq^T
+    order: torch.Tensor  # [S]  the joint order as indices
 
 
 def visit_readout_index(order: tuple[int, ...], n_joints: int, how: str) -> list[list[int]]:

@@ -84,11 +84,11 @@ class ModelPredictor:
         p = next(self.model.parameters(), None)
         return p.dtype if p is not None else torch.float32
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def __call__(self, observed: np.ndarray, horizon: int) -> np.ndarray:
         return self.predict(observed, horizon)[0]
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def predict(self, observed: np.ndarray, horizon: int, return_attention: bool = False):
         """Predictions (raw, float64 numpy) and, if asked, the attention records per batch.
 

@@ -27,6 +27,8 @@ from __future__ import annotations
 
 import torch
 
+from . import native
+
 
 class FlatWalk(torch.autograd.Function):
     """``states = FlatWalk.apply(pre_zr, pre_c, Q0, W_q, W_c, order)``.
@@ -92,13 +94,16 @@ class FlatWalk(torch.autograd.Function):
 
 
 def flat_walk(pre_zr, pre_c, Q0, W_q, W_c, order: torch.Tensor) -> torch.Tensor:
-    """:class:`FlatWalk` when a backward pass is needed, else the same loop without
-    keeping anything for it (inference: fewest operations per step)."""
+    """:class:`FlatWalk` when a backward pass is needed; else the same loop without keeping
+    anything for it (inference), in C for a few sequences on the CPU
+    (:mod:`scrnn_lite.native`)."""
     needs_grad = torch.is_grad_enabled() and any(
         t.requires_grad for t in (pre_zr, pre_c, Q0, W_q, W_c)
     )
     if needs_grad:
         return FlatWalk.apply(pre_zr, pre_c, Q0, W_q, W_c, order)
+    if native.usable(pre_zr, pre_c, Q0, W_q, W_c):  # a few sequences: the whole walk in C
+        return native.walk(pre_zr, pre_c, Q0, W_q, W_c, order)
     n = Q0.shape[1]
     zr_pre = pre_zr.index_select(1, order).unbind(1)  # S x [B, 2n]
     c_pre = pre_c.index_select(1, order).unbind(1)  # S x [B, n]

@@ -270,6 +270,7 @@ class SCRNN(nn.Module):
             M_obs = torch.cat([F_joints, F_joints.new_zeros(B, K, 3, 1)], -1)  # [B, K, 3, T+1]
             if flat_fast:
                 observed_terms = sgru.flat_observed_terms(M_obs)  # [B*K, 3 gates * 3(T+1)]
+                flat_weights = sgru.flat_weights(self.order, F.device)
             else:
                 m_obs_terms = sgru.W_m(M_obs)  # [B, K, 3 gates, 3, T+1]
         use_alpha_skel_ctx = self.skel_context and self.skeleton_attention is not None
@@ -308,7 +309,7 @@ class SCRNN(nn.Module):
             # 7. spatial GRU along the joint order (Eq. 17-20)
             Q0 = Q_carry if Q_carry is not None else p.new_zeros(B, 3, T1)
             if flat_fast:
-                states = sgru.flat_walk(observed_terms, p_joints, O, self.order, Q0)
+                states = sgru.flat_walk(observed_terms, p_joints, O, Q0, flat_weights)
             else:
                 if self.last_column_only:
                     m_terms = sgru.W_m(p_joints[..., None], columns=cols)  # [B, K, 3, 3, 1]

@@ -247,12 +247,15 @@ def test_oracle_disagrees_with_a_changed_model():
 # ------------------------------------------------------- inference (no autograd) paths
 
 
+@pytest.mark.parametrize("native", ["on", "off"])
 @pytest.mark.parametrize("fast_path", [True, False])
 @pytest.mark.parametrize("reading", ["flatten", "left3x3", "per_column"])
-def test_oracle_agrees_without_autograd(reading, fast_path):
+def test_oracle_agrees_without_autograd(reading, fast_path, native, monkeypatch):
     """Under ``torch.no_grad`` the model takes other code paths (the walk keeps nothing for
-    a backward pass; the stacked state weight is cached): same outputs as the oracle,
-    twice in a row (the second call served from the cache)."""
+    a backward pass, in C where it can (``SCRNN_NATIVE``, :mod:`scrnn_lite.native`); the
+    stacked state weight is cached): same outputs as the oracle, twice in a row (the
+    second call served from the cache)."""
+    monkeypatch.setenv("SCRNN_NATIVE", native)
     model = _model(_config(spatial_weights=reading, fast_path=fast_path))
     F, _, _ = _inputs(model)
     with torch.no_grad():

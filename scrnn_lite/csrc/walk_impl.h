@@ -1,0 +1,56 @@
+/* One spatial-GRU walk (Eq. 17-20, shared "flatten" reading), written once for any REAL.
+ * Included by walk.c with REAL, EXP and WALK defined.
+ *
+ * Shapes (row-major, contiguous):
+ *   pre_zr [B, K, 2n]  everything but the Q terms of the Z and R gates, per joint
+ *   pre_c  [B, K, n]   the same for the candidate
+ *   Q0     [B, n]      the state before the first step
+ *   W_q    [n, 2n]     [W_zq; W_rq]^T
+ *   W_c    [n, n]      W_cq^T
+ *   order  [S]         the joint visited at each step (0-based)
+ *   work   [3n]        scratch
+ *   states [S, B, n]   out: Q_1 .. Q_S
+ *
+ * Per step, with k = order[s]:
+ *   [Z, R] = sigma(pre_zr[k] + Q W_q),  C = tanh(pre_c[k] + (R * Q) W_c),
+ *   Q' = Q + Z (C - Q).
+ * The products are written as row updates (y += q_i W[i, :]) so that the inner loop runs
+ * over contiguous memory and the compiler vectorises it.
+ */
+void WALK(int64_t B, int64_t K, int64_t n, int64_t S, const int64_t *order,
+          const REAL *pre_zr, const REAL *pre_c, const REAL *Q0, const REAL *W_q,
+          const REAL *W_c, REAL *work, REAL *states)
+{
+    REAL *zr = work;          /* [2n]  Z then R */
+    REAL *rq = work + 2 * n;  /* [n]   R * Q; C reuses the Z/R buffer's R half */
+    for (int64_t b = 0; b < B; b++) {
+        const REAL *Q = Q0 + b * n;
+        for (int64_t s = 0; s < S; s++) {
+            const REAL *a = pre_zr + (b * K + order[s]) * 2 * n;
+            const REAL *c_in = pre_c + (b * K + order[s]) * n;
+            REAL *out = states + (s * B + b) * n;
+
+            for (int64_t j = 0; j < 2 * n; j++) zr[j] = a[j];
+            for (int64_t i = 0; i < n; i++) {
+                const REAL q = Q[i];
+                const REAL *w = W_q + i * 2 * n;
+                for (int64_t j = 0; j < 2 * n; j++) zr[j] += q * w[j];
+            }
+            for (int64_t j = 0; j < 2 * n; j++) zr[j] = 1 / (1 + EXP(-zr[j]));
+
+            for (int64_t i = 0; i < n; i++) rq[i] = zr[n + i] * Q[i];
+            REAL *c = zr + n;  /* R is no longer needed */
+            for (int64_t j = 0; j < n; j++) c[j] = c_in[j];
+            for (int64_t i = 0; i < n; i++) {
+                const REAL q = rq[i];
+                const REAL *w = W_c + i * n;
+                for (int64_t j = 0; j < n; j++) c[j] += q * w[j];
+            }
+            /* tanh(x) = 1 - 2 / (exp(2x) + 1): exact at +-inf, one exp per entry */
+            for (int64_t j = 0; j < n; j++) c[j] = 1 - 2 / (EXP(2 * c[j]) + 1);
+
+            for (int64_t j = 0; j < n; j++) out[j] = Q[j] + zr[j] * (c[j] - Q[j]);
+            Q = out;
+        }
+    }
+}

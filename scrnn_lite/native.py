@@ -1,0 +1,154 @@
+"""The spatial GRU's walk in C, for predicting on the CPU.
+
+Predicting one sequence 1 s ahead takes 25 walks of 33 steps: 825 dependent steps whose
+matrices are small ([3(T+1)] x [3(T+1), 6(T+1)]). In eager PyTorch each step costs
+half a dozen operator calls, and the calls, not the arithmetic, are most of the time.
+``csrc/walk.c`` runs a whole walk in one call: the same Eq. 17-20 as
+:func:`scrnn_lite.fastpath.flat_walk` (the tests hold the two to 1e-12 in float64).
+
+It is built on first use with the system's C compiler (``$CC``, else ``cc``) into the
+user's cache folder (``$SCRNN_CACHE/native``, see :func:`data_tools.h36m.cache_dir`) and
+reused after that; building takes well under a second. Without a compiler, or with
+``SCRNN_NATIVE=off``, everything runs in PyTorch and only prediction is slower:
+:func:`status` says which, and ``scrnn bench`` prints it.
+
+Used only where it is the faster path: no autograd, CPU tensors of float32 or float64,
+and at most :data:`MAX_BATCH` sequences (beyond that PyTorch's batched matmuls win).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import functools
+import hashlib
+import os
+import platform
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+import torch
+
+from data_tools.h36m import cache_dir
+
+SOURCE_DIR = Path(__file__).with_name("csrc")
+SOURCES = ("walk.c", "walk_impl.h")
+FLAGS = ("-O3", "-march=native", "-shared", "-fPIC")
+MAX_BATCH = (
+    3  # above it PyTorch is faster (2 cores): the C walk runs one sequence at a time, on one thread
+)
+_FUNCTIONS = {torch.float32: "scrnn_walk_f32", torch.float64: "scrnn_walk_f64"}
+
+
+def enabled() -> bool:
+    """False when ``SCRNN_NATIVE`` is ``off`` (or ``0``, ``false``, ``no``)."""
+    return os.environ.get("SCRNN_NATIVE", "on").strip().lower() not in ("off", "0", "false", "no")
+
+
+def _cpu_signature() -> str:
+    """What a ``-march=native`` build depends on: the machine and its CPU flags."""
+    flags = ""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith(("flags", "Features")):
+                flags = line
+                break
+    except OSError:
+        pass
+    return f"{platform.machine()}|{platform.processor()}|{flags}"
+
+
+def _build(compiler: str, folder: Path) -> Path:
+    """Compile ``csrc/walk.c`` into ``folder`` (atomically: concurrent processes may race)."""
+    text = b"".join((SOURCE_DIR / name).read_bytes() for name in SOURCES)
+    key = hashlib.sha256(
+        text + "|".join((compiler, *FLAGS, _cpu_signature())).encode()
+    ).hexdigest()[:16]
+    target = folder / f"walk-{key}.so"
+    if target.exists():
+        return target
+    folder.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(suffix=".so", dir=folder)
+    os.close(fd)
+    cmd = [compiler, *FLAGS, "-o", tmp, str(SOURCE_DIR / "walk.c"), "-lm"]
+    try:
+        done = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+        if done.returncode != 0:
+            raise OSError(f"`{' '.join(cmd)}` failed: {done.stderr.strip()[:500]}")
+        os.replace(tmp, target)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return target
+
+
+@functools.cache
+def _load(compiler: str, folder: str | None) -> tuple[ctypes.CDLL | None, str]:
+    """The loaded library and a one-line status; built once per process and settings."""
+    if shutil.which(compiler) is None:
+        return None, f"off: no C compiler `{compiler}` (set CC to use another)"
+    try:
+        where = Path(folder) if folder else Path(tempfile.mkdtemp(prefix="scrnn-native-"))
+        lib = ctypes.CDLL(str(_build(compiler, where)))
+    except (OSError, subprocess.SubprocessError) as err:
+        return None, f"off: {err}"
+    p, i64 = ctypes.c_void_p, ctypes.c_int64
+    for name in _FUNCTIONS.values():
+        getattr(lib, name).argtypes = [i64, i64, i64, i64, p, p, p, p, p, p, p, p]
+        getattr(lib, name).restype = None
+    return lib, f"on: C walk built by `{compiler}`"
+
+
+def library() -> ctypes.CDLL | None:
+    """The compiled walk, or None where it is disabled or cannot be built."""
+    return _library_and_status()[0]
+
+
+def status() -> str:
+    """``"on: ..."`` or ``"off: <why>"``, for the user and for ``scrnn bench``."""
+    return _library_and_status()[1]
+
+
+def _library_and_status() -> tuple[ctypes.CDLL | None, str]:
+    if not enabled():
+        return None, "off: SCRNN_NATIVE=off"
+    folder = cache_dir()
+    return _load(os.environ.get("CC", "cc"), str(folder / "native") if folder else None)
+
+
+def usable(*tensors: torch.Tensor) -> bool:
+    """True when :func:`walk` applies to these inputs (see the module docstring)."""
+    first = tensors[0]
+    return (
+        not (torch.is_grad_enabled() and any(t.requires_grad for t in tensors))
+        and first.dim() == 3
+        and first.shape[0] <= MAX_BATCH
+        and all(t.device.type == "cpu" and t.dtype == first.dtype for t in tensors)
+        and first.dtype in _FUNCTIONS
+        and library() is not None
+    )
+
+
+def walk(pre_zr, pre_c, Q0, W_q, W_c, order: torch.Tensor) -> torch.Tensor:
+    """The walk of :func:`~scrnn_lite.fastpath.flat_walk` in C: every state [S, B, n].
+
+    Call only where :func:`usable` holds. ``pre_zr`` [B, K, 2n], ``pre_c`` [B, K, n],
+    ``Q0`` [B, n], ``W_q`` [n, 2n], ``W_c`` [n, n], ``order`` [S] (joint indices).
+    """
+    B, K, n2 = pre_zr.shape
+    n, S = n2 // 2, order.shape[0]
+    expected = {"pre_c": (B, K, n), "Q0": (B, n), "W_q": (n, 2 * n), "W_c": (n, n)}
+    for name, t in zip(expected, (pre_c, Q0, W_q, W_c)):
+        if tuple(t.shape) != expected[name]:  # C reads raw memory: shapes must be exact
+            raise ValueError(f"{name} has shape {tuple(t.shape)}, expected {expected[name]}")
+    args = [t.contiguous() for t in (pre_zr, pre_c, Q0, W_q, W_c)]
+    steps = order.to(torch.int64).contiguous()
+    if steps.numel() and not (0 <= int(steps.min()) and int(steps.max()) < K):
+        raise IndexError(f"joint order visits joints outside 0..{K - 1}")
+    work = Q0.new_empty(3 * n)
+    states = Q0.new_empty(S, B, n)
+    fn = getattr(library(), _FUNCTIONS[Q0.dtype])
+    ptr = [ctypes.c_void_p(t.data_ptr()) for t in (steps, *args, work, states)]
+    fn(B, K, n, S, *ptr)
+    return states
