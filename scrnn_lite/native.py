@@ -35,9 +35,8 @@ from data_tools.h36m import cache_dir
 SOURCE_DIR = Path(__file__).with_name("csrc")
 SOURCES = ("walk.c", "walk_impl.h")
 FLAGS = ("-O3", "-march=native", "-shared", "-fPIC")
-MAX_BATCH = (
-    3  # above it PyTorch is faster (2 cores): the C walk runs one sequence at a time, on one thread
-)
+# above it PyTorch is faster (2 cores): the C walk runs one sequence at a time, on one thread
+MAX_BATCH = 3
 _FUNCTIONS = {torch.float32: "scrnn_walk_f32", torch.float64: "scrnn_walk_f64"}
 
 
