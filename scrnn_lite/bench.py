@@ -11,7 +11,10 @@ For each named config it measures, in one run on the machine it runs on:
 - on a GPU: steps per second at batch 32 and at the largest batch that fits.
 
 Configs: ``paper`` (hidden 1024, batch 32, T = 50, T' = 25, 17 joints, traveling order,
-the reading notes' defaults) and ``workshop`` (hidden 256, batch 32, T = 50, T' = 10).
+the reading notes' defaults), ``workshop`` (hidden 256, batch 32, T = 50, T' = 10) and
+``workshop-left3x3`` (the same under the literal ``spatial_weights = "left3x3"`` reading,
+where only the spatial GRU's last column is computed: the difference from ``workshop`` is
+what the default "flatten" spatial GRU costs).
 """
 
 from __future__ import annotations
@@ -26,8 +29,9 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from . import __version__
+from . import __version__, native
 from .config import model_config
+from .errors import ConfigError
 from .registry import build_model
 
 LATENCY_FRAMES = 25  # 1 s at 25 Hz
@@ -41,12 +45,17 @@ class BenchConfig:
     n_observed: int
     n_future: int
     joint_order: str = "traveling"
+    spatial_weights: str = "flatten"  # the reading of the spatial GRU's products (item 8)
 
 
 BENCH_CONFIGS = {
     "paper": BenchConfig("paper", 1024, 32, 50, 25),
     "workshop": BenchConfig("workshop", 256, 32, 50, 10),
+    # the literal reading, where only the last column of the spatial GRU reaches the
+    # output: what the spatial GRU costs is the difference from "workshop"
+    "workshop-left3x3": BenchConfig("workshop-left3x3", 256, 32, 50, 10, spatial_weights="left3x3"),
 }
+DEFAULT_CONFIGS = ("workshop", "workshop-left3x3", "paper")
 
 
 def _sync(device: torch.device) -> None:
@@ -151,7 +160,8 @@ def bench_config(cfg: BenchConfig, device, repeats: int, with_oracle: bool, log)
     models = {
         "scrnn": build_model(model_config("scrnn", hidden_size=cfg.hidden_size,
                                           n_observed=cfg.n_observed,
-                                          joint_order=cfg.joint_order)).to(device),
+                                          joint_order=cfg.joint_order,
+                                          spatial_weights=cfg.spatial_weights)).to(device),
         "resgru": build_model(model_config("resgru", hidden_size=cfg.hidden_size,
                                            n_observed=cfg.n_observed)).to(device),
     }  # fmt: skip
@@ -243,6 +253,7 @@ def environment(device) -> dict:
         "machine": platform.machine(),
         "device": str(device),
         "threads": torch.get_num_threads(),
+        "native_walk": native.status(),  # the C walk used when predicting (scrnn_lite.native)
     }
     if device.type == "cuda":
         env["gpu"] = torch.cuda.get_device_name(device)
@@ -252,11 +263,18 @@ def environment(device) -> dict:
 def run_bench(
     json_path: str | None = None,
     device: str = "cpu",
-    configs=("workshop", "paper"),
+    configs=None,
     repeats: int = 5,
     log=print,
 ) -> dict:
-    """Run the benchmark, print it, and (optionally) write the JSON."""
+    """Run the benchmark, print it, and (optionally) write the JSON. ``configs``: names
+    of :data:`BENCH_CONFIGS` (default :data:`DEFAULT_CONFIGS`)."""
+    configs = DEFAULT_CONFIGS if configs is None else tuple(configs)
+    unknown = [name for name in configs if name not in BENCH_CONFIGS]
+    if unknown:
+        raise ConfigError(
+            f"--configs: unknown config {unknown[0]!r}; known: {', '.join(BENCH_CONFIGS)}"
+        )
     dev = torch.device(device)
     env = environment(dev)
     log("scrnn bench: " + ", ".join(f"{k} {v}" for k, v in env.items()))
@@ -264,7 +282,8 @@ def run_bench(
     for name in configs:
         cfg = BENCH_CONFIGS[name]
         log(f"{name}: hidden {cfg.hidden_size}, batch {cfg.batch_size}, T {cfg.n_observed}, "
-            f"T' {cfg.n_future}, {cfg.joint_order} order")  # fmt: skip
+            f"T' {cfg.n_future}, {cfg.joint_order} order, "
+            f"{cfg.spatial_weights!r} spatial GRU")  # fmt: skip
         report["configs"][name] = bench_config(cfg, dev, repeats, name == "paper", log)
     paper, workshop = report["configs"].get("paper"), report["configs"].get("workshop")
     if paper:

@@ -413,7 +413,11 @@ def build_parser() -> argparse.ArgumentParser:
     b = sub.add_parser("bench", help="time SC-RNN against Res-GRU and the oracle")
     b.add_argument("--json")
     b.add_argument("--device", default="cpu", choices=("cpu", "cuda"))
-    b.add_argument("--configs", type=_csv_strs, default=("workshop", "paper"))
+    b.add_argument(
+        "--configs",
+        type=_csv_strs,
+        help="comma-separated: paper, workshop, workshop-left3x3 (default: all three)",
+    )
     b.add_argument("--repeats", type=int, default=5)
     b.set_defaults(func=cmd_bench)
     return p

@@ -83,12 +83,14 @@ def _build(compiler: str, folder: Path) -> Path:
 
 
 @functools.cache
-def _load(compiler: str, folder: str | None) -> tuple[ctypes.CDLL | None, str]:
-    """The loaded library and a one-line status; built once per process and settings."""
+def _load(compiler: str, *settings: str | None) -> tuple[ctypes.CDLL | None, str]:
+    """The loaded library and a one-line status; built once per process and ``settings``
+    (the environment that decides the cache folder)."""
     if shutil.which(compiler) is None:
         return None, f"off: no C compiler `{compiler}` (set CC to use another)"
     try:
-        where = Path(folder) if folder else Path(tempfile.mkdtemp(prefix="scrnn-native-"))
+        folder = cache_dir()
+        where = folder / "native" if folder else Path(tempfile.mkdtemp(prefix="scrnn-native-"))
         lib = ctypes.CDLL(str(_build(compiler, where)))
     except (OSError, subprocess.SubprocessError) as err:
         return None, f"off: {err}"
@@ -112,8 +114,9 @@ def status() -> str:
 def _library_and_status() -> tuple[ctypes.CDLL | None, str]:
     if not enabled():
         return None, "off: SCRNN_NATIVE=off"
-    folder = cache_dir()
-    return _load(os.environ.get("CC", "cc"), str(folder / "native") if folder else None)
+    # keyed on the raw settings: this runs once per walk, and resolving paths costs more
+    env = os.environ.get
+    return _load(env("CC", "cc"), env("SCRNN_CACHE"), env("XDG_CACHE_HOME"), env("HOME"))
 
 
 def usable(*tensors: torch.Tensor) -> bool:

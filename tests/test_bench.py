@@ -13,6 +13,8 @@ from scrnn_lite import bench
 def tiny_configs(monkeypatch):
     monkeypatch.setitem(bench.BENCH_CONFIGS, "paper", bench.BenchConfig("paper", 16, 4, 8, 3))
     monkeypatch.setitem(bench.BENCH_CONFIGS, "workshop", bench.BenchConfig("workshop", 8, 4, 8, 2))
+    literal = bench.BenchConfig("workshop-left3x3", 8, 4, 8, 2, spatial_weights="left3x3")
+    monkeypatch.setitem(bench.BENCH_CONFIGS, "workshop-left3x3", literal)
     monkeypatch.setattr(bench, "LATENCY_FRAMES", 3)
 
 
@@ -34,8 +36,13 @@ def test_bench_report_has_the_promised_figures(tiny_configs, tmp_path):
     )
     assert paper["matmul_gflops"] > 0
     assert paper["scrnn"]["parameters"] > paper["resgru"]["parameters"] > 0
+    # the literal reading computes only the spatial GRU's last column: less work per step
+    literal, flat = report["configs"]["workshop-left3x3"], report["configs"]["workshop"]
+    assert literal["scrnn"]["train_step_gflop"] < flat["scrnn"]["train_step_gflop"]
+    assert literal["resgru"]["train_step_gflop"] == flat["resgru"]["train_step_gflop"]
     env = report["environment"]
     assert env["device"] == "cpu" and env["threads"] >= 1 and env["torch"]
+    assert env["native_walk"].startswith(("on:", "off:"))
     assert any("SC-RNN / Res-GRU" in line for line in lines)
 
 
@@ -45,3 +52,10 @@ def test_flop_count_of_a_known_matmul():
     a, w = torch.randn(4, 5), torch.randn(5, 6, requires_grad=True)
     # forward 2*4*5*6; backward: only the weight needs a gradient, another 2*4*5*6
     assert bench.count_flops(lambda: (a @ w).sum().backward()) == 2 * (2 * 4 * 5 * 6)
+
+
+def test_unknown_config_is_named():
+    from scrnn_lite.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="unknown config 'laptop'.*paper, workshop"):
+        bench.run_bench(configs=["paper", "laptop"], log=lambda _: None)
