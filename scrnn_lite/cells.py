@@ -349,6 +349,40 @@ class SpatialGRU(nn.Module):
         return states.reshape(len(weights.order), B, 3, T1)
 
 
+    # --- the fast path of a shared column-wise reading, on the last column only -------
+
+    def column_walk(
+        self,
+        pre: torch.Tensor,  # [B, K, 3 gates, 3, 1]  input_terms of the last column
+        order: torch.Tensor,  # [S]  the joint order as indices
+        Q0: torch.Tensor,  # [B, 3, 1]
+    ) -> torch.Tensor:
+        """:meth:`walk` on the last column under a shared column-wise reading ("left3x3",
+        "per_column"): there Eq. 17-20 are a GRU on 3-vectors with the column's 3x3
+        weights, which :func:`~scrnn_lite.fastpath.flat_walk` runs as it runs the
+        "flatten" walk (with n = 3). Returns [S, B, 3, 1]."""
+        from .fastpath import flat_walk
+
+        B, K = pre.shape[:2]
+        W_q, W_cq = self.W_q.weight, self.W_cq.weight  # [2 | 1, (T+1,) 3, 3]
+        if self.reading == "per_column":
+            W_q, W_cq = W_q[:, -1], W_cq[:, -1]  # the last column's own matrices
+        states = flat_walk(
+            pre[:, :, :2].reshape(B, K, 6),
+            pre[:, :, 2].reshape(B, K, 3),
+            Q0.reshape(B, 3),
+            W_q.reshape(6, 3).T,  # [3, 6]  [W_zq; W_rq]^T
+            W_cq.reshape(3, 3).T,  # W_cq^T
+            order,
+        )
+        return states.unsqueeze(-1)
+
+    @property
+    def column_shared(self) -> bool:
+        """True under a shared column-wise reading, where :meth:`column_walk` applies."""
+        return self.column_wise and not self.per_joint
+
+
 class FlatWeights(NamedTuple):
     """The shared "flatten" spatial GRU's weights as :meth:`SpatialGRU.flat_walk` uses
     them (n = 3(T+1))."""

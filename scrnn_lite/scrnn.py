@@ -266,6 +266,8 @@ class SCRNN(nn.Module):
         sgru = self.spatial_gru
         T1 = 1 if self.last_column_only else T + 1
         flat_fast = self.config.fast_path and sgru.flat_shared
+        column_fast = self.last_column_only and sgru.column_shared
+        order_index = torch.as_tensor(self.order, device=F.device) if column_fast else None
         if not self.last_column_only:  # (else the observed columns never reach the output)
             M_obs = torch.cat([F_joints, F_joints.new_zeros(B, K, 3, 1)], -1)  # [B, K, 3, T+1]
             if flat_fast:
@@ -316,7 +318,10 @@ class SCRNN(nn.Module):
                 else:
                     m_terms = m_obs_terms + sgru.W_m.last_column(p_joints)
                 pre = sgru.input_terms(m_terms, O, cols)  # [B, K, 3 gates, 3, T1]
-                states = sgru.walk(pre, self.order, Q0, cols)
+                if column_fast:
+                    states = sgru.column_walk(pre, order_index, Q0)
+                else:
+                    states = sgru.walk(pre, self.order, Q0, cols)
             # states: [S, B, 3, T1], the walk's state after every step
             if self.config.q0_policy == "carry":
                 Q_carry = states[-1]
