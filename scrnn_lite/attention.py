@@ -13,7 +13,9 @@ from torch import nn
 
 def softmax_with_temperature(beta: torch.Tensor, tau: float, dim: int = -1) -> torch.Tensor:
     """``softmax(beta, tau)_i = exp(beta_i / tau) / sum_j exp(beta_j / tau)``."""
-    return torch.softmax(beta / tau, dim=dim)
+    if tau != 1:  # (beta / 1 is beta: the division is skipped, not approximated)
+        beta = beta / tau
+    return torch.softmax(beta, dim=dim)
 
 
 class SkeletonAttention(nn.Module):

@@ -348,7 +348,6 @@ class SpatialGRU(nn.Module):
         )
         return states.reshape(len(weights.order), B, 3, T1)
 
-
     # --- the fast path of a shared column-wise reading, on the last column only -------
 
     def column_walk(

@@ -180,4 +180,4 @@ class SharedWeight:
     def __call__(self, x: torch.Tensor) -> torch.Tensor:
         if self.deferred:
             return _DeferredLinear.apply(x, self.W, self.store)
-        return x @ self.W.T
+        return torch.nn.functional.linear(x, self.W)  # x W^T in one operation

@@ -97,7 +97,7 @@ def _load(compiler: str, *settings: str | None) -> tuple[ctypes.CDLL | None, str
     p, i64 = ctypes.c_void_p, ctypes.c_int64
     for name in _FUNCTIONS.values():
         getattr(lib, name).argtypes = [i64, i64, i64, i64, p, p, p, p, p, p, p, p]
-        getattr(lib, name).restype = None
+        getattr(lib, name).restype = ctypes.c_int
     return lib, f"on: C walk built by `{compiler}`"
 
 
@@ -146,11 +146,10 @@ def walk(pre_zr, pre_c, Q0, W_q, W_c, order: torch.Tensor) -> torch.Tensor:
             raise ValueError(f"{name} has shape {tuple(t.shape)}, expected {expected[name]}")
     args = [t.contiguous() for t in (pre_zr, pre_c, Q0, W_q, W_c)]
     steps = order.to(torch.int64).contiguous()
-    if steps.numel() and not (0 <= int(steps.min()) and int(steps.max()) < K):
-        raise IndexError(f"joint order visits joints outside 0..{K - 1}")
     work = Q0.new_empty(3 * n)
     states = Q0.new_empty(S, B, n)
     fn = getattr(library(), _FUNCTIONS[Q0.dtype])
     ptr = [ctypes.c_void_p(t.data_ptr()) for t in (steps, *args, work, states)]
-    fn(B, K, n, S, *ptr)
+    if fn(B, K, n, S, *ptr) != 0:
+        raise IndexError(f"joint order visits joints outside 0..{K - 1}")
     return states

@@ -285,6 +285,7 @@ class SCRNN(nn.Module):
         x_prev = F[:, -1]  # x~_0 = x_T
         last_observed = F[:, -1]
         outputs = []
+        readout = self.readout_matrix.to(F.dtype)  # [K, S], cast once, not per frame
         W_state = self._shared(self._state_weight(self.cell, self.skeleton_attention is not None))
         W_ch = self._shared(self.cell.W_ch.weight)
         for n in range(horizon):
@@ -326,7 +327,7 @@ class SCRNN(nn.Module):
             if self.config.q0_policy == "carry":
                 Q_carry = states[-1]
             # 8. output with the spatial confidence gate (Eq. 21-22)
-            h_joint = self._h_joint(states)  # [B, d]
+            h_joint = self._h_joint(states, readout)  # [B, d]
             gamma = self.gate(h_joint, p)
             x_n = 0.5 * (self.pose_out(h, p) + gamma * h_joint)
             if self.config.residual:
@@ -349,10 +350,10 @@ class SCRNN(nn.Module):
         F_a = F_joints if alpha_skel is None else F_joints * alpha_skel[:, None, None, :]
         return torch.cat([F_a, p_joints[..., None]], -1)
 
-    def _h_joint(self, states: torch.Tensor) -> torch.Tensor:
-        """``h^joint = [Q_1(:, end); ...; Q_K(:, end)]`` [B, d] under ``revisit_readout``."""
+    def _h_joint(self, states: torch.Tensor, readout: torch.Tensor) -> torch.Tensor:
+        """``h^joint = [Q_1(:, end); ...; Q_K(:, end)]`` [B, d] under ``revisit_readout``;
+        ``readout`` [K, S] is ``self.readout_matrix`` in the states' dtype."""
         S, B = states.shape[:2]
         last = states[..., -1].reshape(S, B * 3)  # last column of every state
-        A = self.readout_matrix.to(states.dtype)
-        per_joint = (A @ last).reshape(self.K, B, 3)  # [K, B, 3]
+        per_joint = (readout @ last).reshape(self.K, B, 3)  # [K, B, 3]
         return per_joint.transpose(0, 1).reshape(B, self.d)

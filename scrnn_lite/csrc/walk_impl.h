@@ -10,6 +10,7 @@
  *   order  [S]         the joint visited at each step (0-based)
  *   work   [3n]        scratch
  *   states [S, B, n]   out: Q_1 .. Q_S
+ * Returns 0, or 1 (and computes nothing) when order names a joint outside 0..K-1.
  *
  * Per step, with k = order[s]:
  *   [Z, R] = sigma(pre_zr[k] + Q W_q),  C = tanh(pre_c[k] + (R * Q) W_c),
@@ -17,10 +18,12 @@
  * The products are written as row updates (y += q_i W[i, :]) so that the inner loop runs
  * over contiguous memory and the compiler vectorises it.
  */
-void WALK(int64_t B, int64_t K, int64_t n, int64_t S, const int64_t *order,
-          const REAL *pre_zr, const REAL *pre_c, const REAL *Q0, const REAL *W_q,
-          const REAL *W_c, REAL *work, REAL *states)
+int WALK(int64_t B, int64_t K, int64_t n, int64_t S, const int64_t *order,
+         const REAL *pre_zr, const REAL *pre_c, const REAL *Q0, const REAL *W_q,
+         const REAL *W_c, REAL *work, REAL *states)
 {
+    for (int64_t s = 0; s < S; s++)
+        if (order[s] < 0 || order[s] >= K) return 1;  /* a joint that does not exist */
     REAL *zr = work;          /* [2n]  Z then R */
     REAL *rq = work + 2 * n;  /* [n]   R * Q; C reuses the Z/R buffer's R half */
     for (int64_t b = 0; b < B; b++) {
@@ -53,4 +56,5 @@ void WALK(int64_t B, int64_t K, int64_t n, int64_t S, const int64_t *order,
             Q = out;
         }
     }
+    return 0;
 }
