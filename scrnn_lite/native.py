@@ -4,11 +4,13 @@ Predicting one sequence 1 s ahead takes 25 walks of 33 steps: 825 dependent step
 matrices are small ([3(T+1)] x [3(T+1), 6(T+1)]). In eager PyTorch each step costs
 half a dozen operator calls, and the calls, not the arithmetic, are most of the time.
 ``csrc/walk.c`` runs a whole walk in one call: the same Eq. 17-20 as
-:func:`scrnn_lite.fastpath.flat_walk` (the tests hold the two to 1e-12 in float64).
+:func:`scrnn_lite.fastpath.flat_walk` (the tests hold the two to 1e-12 in float64), for
+the "flatten" walk and for the last column of a column-wise reading.
 
 It is built on first use with the system's C compiler (``$CC``, else ``cc``) into the
-user's cache folder (``$SCRNN_CACHE/native``, see :func:`data_tools.h36m.cache_dir`) and
-reused after that; building takes well under a second. Without a compiler, or with
+user's cache folder (``$SCRNN_CACHE/native``, see :func:`data_tools.h36m.cache_dir`; a
+temporary folder when the cache is off or read-only) and reused after that; building
+takes well under a second. Without a compiler, or with
 ``SCRNN_NATIVE=off``, everything runs in PyTorch and only prediction is slower:
 :func:`status` says which, and ``scrnn bench`` prints it.
 
@@ -34,7 +36,8 @@ from data_tools.h36m import cache_dir
 
 SOURCE_DIR = Path(__file__).with_name("csrc")
 SOURCES = ("walk.c", "walk_impl.h")
-FLAGS = ("-O3", "-march=native", "-shared", "-fPIC")
+# tuned for this CPU, else portable (a compiler without -march=native)
+FLAG_SETS = (("-O3", "-march=native", "-shared", "-fPIC"), ("-O3", "-shared", "-fPIC"))
 # above it PyTorch is faster (2 cores): the C walk runs one sequence at a time, on one thread
 MAX_BATCH = 3
 _FUNCTIONS = {torch.float32: "scrnn_walk_f32", torch.float64: "scrnn_walk_f64"}
@@ -58,11 +61,11 @@ def _cpu_signature() -> str:
     return f"{platform.machine()}|{platform.processor()}|{flags}"
 
 
-def _build(compiler: str, folder: Path) -> Path:
+def _build(compiler: str, flags: tuple[str, ...], folder: Path) -> Path:
     """Compile ``csrc/walk.c`` into ``folder`` (atomically: concurrent processes may race)."""
     text = b"".join((SOURCE_DIR / name).read_bytes() for name in SOURCES)
     key = hashlib.sha256(
-        text + "|".join((compiler, *FLAGS, _cpu_signature())).encode()
+        text + "|".join((compiler, *flags, _cpu_signature())).encode()
     ).hexdigest()[:16]
     target = folder / f"walk-{key}.so"
     if target.exists():
@@ -70,7 +73,7 @@ def _build(compiler: str, folder: Path) -> Path:
     folder.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(suffix=".so", dir=folder)
     os.close(fd)
-    cmd = [compiler, *FLAGS, "-o", tmp, str(SOURCE_DIR / "walk.c"), "-lm"]
+    cmd = [compiler, *flags, "-o", tmp, str(SOURCE_DIR / "walk.c"), "-lm"]
     try:
         done = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
         if done.returncode != 0:
@@ -82,6 +85,28 @@ def _build(compiler: str, folder: Path) -> Path:
     return target
 
 
+def _build_somewhere(compiler: str) -> Path:
+    """The build in the cache folder, or in a folder of this process's own when the cache
+    is off or read-only; with the portable flags when the tuned ones fail."""
+    folder = cache_dir()
+    try:
+        if folder is None:
+            raise PermissionError
+        where = folder / "native"
+        where.mkdir(parents=True, exist_ok=True)
+        if not os.access(where, os.W_OK):
+            raise PermissionError
+    except PermissionError:
+        where = Path(tempfile.mkdtemp(prefix="scrnn-native-"))
+    first_error = None
+    for flags in FLAG_SETS:
+        try:
+            return _build(compiler, flags, where)
+        except (OSError, subprocess.SubprocessError) as err:
+            first_error = first_error or err
+    raise first_error
+
+
 @functools.cache
 def _load(compiler: str, *settings: str | None) -> tuple[ctypes.CDLL | None, str]:
     """The loaded library and a one-line status; built once per process and ``settings``
@@ -89,9 +114,7 @@ def _load(compiler: str, *settings: str | None) -> tuple[ctypes.CDLL | None, str
     if shutil.which(compiler) is None:
         return None, f"off: no C compiler `{compiler}` (set CC to use another)"
     try:
-        folder = cache_dir()
-        where = folder / "native" if folder else Path(tempfile.mkdtemp(prefix="scrnn-native-"))
-        lib = ctypes.CDLL(str(_build(compiler, where)))
+        lib = ctypes.CDLL(str(_build_somewhere(compiler)))
     except (OSError, subprocess.SubprocessError) as err:
         return None, f"off: {err}"
     p, i64 = ctypes.c_void_p, ctypes.c_int64

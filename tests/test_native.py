@@ -132,3 +132,27 @@ def test_wrong_shapes_are_refused_before_reaching_c():
         native.walk(pre_zr, pre_c, Q0, W_q, W_c[:, :-1], order)
     with pytest.raises(IndexError, match="outside 0..16"):
         native.walk(pre_zr, pre_c, Q0, W_q, W_c, order + 1)
+
+
+@needs_compiler
+def test_a_compiler_without_march_native_gets_the_portable_build(monkeypatch, tmp_path):
+    cc = tmp_path / "plain-cc"
+    cc.write_text(
+        '#!/bin/sh\nfor a in "$@"; do [ "$a" = "-march=native" ] && '
+        "{ echo 'unknown flag' >&2; exit 1; }; done\nexec cc \"$@\"\n"
+    )
+    cc.chmod(0o755)
+    monkeypatch.setenv("CC", str(cc))
+    assert native.status().startswith("on:")
+    args = _walk_inputs(1, 17, 12, torch.float64)
+    order = torch.as_tensor(joint_order("traveling", 17))
+    with torch.no_grad():
+        torch.testing.assert_close(native.walk(*args, order), _torch_walk(*args, order))
+
+
+@needs_compiler
+def test_cache_off_builds_in_a_folder_of_its_own(monkeypatch, isolated_cache):
+    monkeypatch.setenv("SCRNN_CACHE", "off")
+    before = sorted(isolated_cache.rglob("*"))
+    assert native.status().startswith("on:")
+    assert sorted(isolated_cache.rglob("*")) == before  # nothing written to the cache
