@@ -15,7 +15,8 @@ takes well under a second. Without a compiler, or with
 :func:`status` says which, and ``scrnn bench`` prints it.
 
 Used only where it is the faster path: no autograd, CPU tensors of float32 or float64,
-and at most :data:`MAX_BATCH` sequences (beyond that PyTorch's batched matmuls win).
+and batches small enough that ``B n^2 <= MAX_WORK`` (n = the walk's state size; beyond
+that PyTorch's batched matmuls win).
 """
 
 from __future__ import annotations
@@ -38,8 +39,10 @@ SOURCE_DIR = Path(__file__).with_name("csrc")
 SOURCES = ("walk.c", "walk_impl.h")
 # tuned for this CPU, else portable (a compiler without -march=native)
 FLAG_SETS = (("-O3", "-march=native", "-shared", "-fPIC"), ("-O3", "-shared", "-fPIC"))
-# above it PyTorch is faster (2 cores): the C walk runs one sequence at a time, on one thread
-MAX_BATCH = 3
+# The C walk runs one sequence at a time on one thread, its time about B n^2; PyTorch's
+# loop costs a fixed overhead per step plus batched matmuls. Measured crossover on 2 cores:
+# B n^2 between 5e4 and 9e4 (n = 153: 2-3 sequences; n = 27: 32-64; n = 3: thousands).
+MAX_WORK = 50_000
 _FUNCTIONS = {torch.float32: "scrnn_walk_f32", torch.float64: "scrnn_walk_f64"}
 
 
@@ -148,7 +151,7 @@ def usable(*tensors: torch.Tensor) -> bool:
     return (
         not (torch.is_grad_enabled() and any(t.requires_grad for t in tensors))
         and first.dim() == 3
-        and first.shape[0] <= MAX_BATCH
+        and first.shape[0] * (first.shape[2] // 2) ** 2 <= MAX_WORK  # B n^2, pre_zr [B, K, 2n]
         and all(t.device.type == "cpu" and t.dtype == first.dtype for t in tensors)
         and first.dtype in _FUNCTIONS
         and library() is not None

@@ -64,7 +64,7 @@ def test_flat_walk_takes_the_c_walk_only_where_it_applies(monkeypatch):
     monkeypatch.setattr(native, "walk", lambda *a: calls.append(a[0].shape[0]) or real(*a))
     order = torch.as_tensor(joint_order("traveling", 17))
     small = _walk_inputs(1, 17, 12, torch.float64)
-    large = _walk_inputs(native.MAX_BATCH + 1, 17, 12, torch.float64)
+    large = _walk_inputs(native.MAX_WORK // 12**2 + 1, 17, 12, torch.float64)
     with torch.no_grad():
         flat_walk(*small, order)
         flat_walk(*large, order)
