@@ -9,8 +9,8 @@ the "flatten" walk and for the last column of a column-wise reading.
 
 It is built on first use with the system's C compiler (``$CC``, else ``cc``) into the
 user's cache folder (``$SCRNN_CACHE/native``, see :func:`data_tools.h36m.cache_dir`; a
-temporary folder when the cache is off or read-only) and reused after that; building
-takes well under a second. Without a compiler, or with
+temporary folder of the user's when the cache is off or cannot be written) and reused
+after that; building takes well under a second. Without a compiler, or with
 ``SCRNN_NATIVE=off``, everything runs in PyTorch and only prediction is slower:
 :func:`status` says which, and ``scrnn bench`` prints it.
 
@@ -26,6 +26,7 @@ import functools
 import hashlib
 import os
 import platform
+import shlex
 import shutil
 import subprocess
 import tempfile
@@ -64,11 +65,11 @@ def _cpu_signature() -> str:
     return f"{platform.machine()}|{platform.processor()}|{flags}"
 
 
-def _build(compiler: str, flags: tuple[str, ...], folder: Path) -> Path:
+def _build(compiler: list[str], flags: tuple[str, ...], folder: Path) -> Path:
     """Compile ``csrc/walk.c`` into ``folder`` (atomically: concurrent processes may race)."""
     text = b"".join((SOURCE_DIR / name).read_bytes() for name in SOURCES)
     key = hashlib.sha256(
-        text + "|".join((compiler, *flags, _cpu_signature())).encode()
+        text + "|".join((*compiler, *flags, _cpu_signature())).encode()
     ).hexdigest()[:16]
     target = folder / f"walk-{key}.so"
     if target.exists():
@@ -76,11 +77,12 @@ def _build(compiler: str, flags: tuple[str, ...], folder: Path) -> Path:
     folder.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(suffix=".so", dir=folder)
     os.close(fd)
-    cmd = [compiler, *flags, "-o", tmp, str(SOURCE_DIR / "walk.c"), "-lm"]
+    cmd = [*compiler, *flags, "-o", tmp, str(SOURCE_DIR / "walk.c"), "-lm"]
     try:
         done = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
         if done.returncode != 0:
             raise OSError(f"`{' '.join(cmd)}` failed: {done.stderr.strip()[:500]}")
+        os.chmod(tmp, 0o755)  # mkstemp's file is the owner's only; a shared cache is not
         os.replace(tmp, target)
     finally:
         if os.path.exists(tmp):
@@ -88,37 +90,40 @@ def _build(compiler: str, flags: tuple[str, ...], folder: Path) -> Path:
     return target
 
 
-def _build_somewhere(compiler: str) -> Path:
-    """The build in the cache folder, or in a folder of this process's own when the cache
-    is off or read-only; with the portable flags when the tuned ones fail."""
+def _folders() -> list[Path]:
+    """Where to build, in turn: the cache folder (unless the cache is off), then one
+    temporary folder per user (reused by later processes)."""
     folder = cache_dir()
-    try:
-        if folder is None:
-            raise PermissionError
-        where = folder / "native"
-        where.mkdir(parents=True, exist_ok=True)
-        if not os.access(where, os.W_OK):
-            raise PermissionError
-    except PermissionError:
-        where = Path(tempfile.mkdtemp(prefix="scrnn-native-"))
-    first_error = None
-    for flags in FLAG_SETS:
-        try:
-            return _build(compiler, flags, where)
-        except (OSError, subprocess.SubprocessError) as err:
-            first_error = first_error or err
-    raise first_error
+    own = (
+        Path(tempfile.gettempdir()) / f"scrnn-native-{os.getuid() if hasattr(os, 'getuid') else 0}"
+    )
+    return ([folder / "native"] if folder is not None else []) + [own]
+
+
+def _load_somewhere(compiler: list[str]) -> ctypes.CDLL:
+    """The library built and loaded from the first folder where that works; with the
+    portable flags when the tuned ones fail."""
+    first_error: Exception | None = None
+    for folder in _folders():
+        for flags in FLAG_SETS:
+            try:
+                return ctypes.CDLL(str(_build(compiler, flags, folder)))
+            except (OSError, subprocess.SubprocessError) as err:  # read-only, not a folder...
+                first_error = first_error or err
+    raise OSError(str(first_error))
 
 
 @functools.cache
 def _load(compiler: str, *settings: str | None) -> tuple[ctypes.CDLL | None, str]:
     """The loaded library and a one-line status; built once per process and ``settings``
     (the environment that decides the cache folder)."""
-    if shutil.which(compiler) is None:
+    command = shlex.split(compiler)  # CC may carry arguments ("ccache gcc")
+    found = shutil.which(command[0]) if command else None
+    if found is None:
         return None, f"off: no C compiler `{compiler}` (set CC to use another)"
     try:
-        lib = ctypes.CDLL(str(_build_somewhere(compiler)))
-    except (OSError, subprocess.SubprocessError) as err:
+        lib = _load_somewhere([found, *command[1:]])
+    except OSError as err:
         return None, f"off: {err}"
     p, i64 = ctypes.c_void_p, ctypes.c_int64
     for name in _FUNCTIONS.values():
@@ -164,12 +169,26 @@ def walk(pre_zr, pre_c, Q0, W_q, W_c, order: torch.Tensor) -> torch.Tensor:
     Call only where :func:`usable` holds. ``pre_zr`` [B, K, 2n], ``pre_c`` [B, K, n],
     ``Q0`` [B, n], ``W_q`` [n, 2n], ``W_c`` [n, n], ``order`` [S] (joint indices).
     """
+    # C reads raw memory: shapes, dtypes and devices must be exactly what it assumes
+    if pre_zr.dim() != 3 or pre_zr.shape[2] % 2:
+        raise ValueError(f"pre_zr has shape {tuple(pre_zr.shape)}, expected [B, K, 2n]")
     B, K, n2 = pre_zr.shape
-    n, S = n2 // 2, order.shape[0]
+    n = n2 // 2
     expected = {"pre_c": (B, K, n), "Q0": (B, n), "W_q": (n, 2 * n), "W_c": (n, n)}
     for name, t in zip(expected, (pre_c, Q0, W_q, W_c)):
-        if tuple(t.shape) != expected[name]:  # C reads raw memory: shapes must be exact
+        if tuple(t.shape) != expected[name]:
             raise ValueError(f"{name} has shape {tuple(t.shape)}, expected {expected[name]}")
+    named = {"pre_zr": pre_zr, **dict(zip(expected, (pre_c, Q0, W_q, W_c)))}
+    for name, t in named.items():
+        if t.device.type != "cpu" or t.dtype != pre_zr.dtype or t.dtype not in _FUNCTIONS:
+            raise ValueError(
+                f"{name} is {t.dtype} on {t.device}; the C walk takes CPU tensors of one "
+                "dtype, float32 or float64"
+            )
+    if order.dim() != 1 or order.dtype.is_floating_point or order.dtype == torch.bool:
+        raise ValueError(f"order must be a 1-D tensor of joint indices, got {order.dtype} "
+                         f"of shape {tuple(order.shape)}")  # fmt: skip
+    S = order.shape[0]
     args = [t.contiguous() for t in (pre_zr, pre_c, Q0, W_q, W_c)]
     steps = order.to(torch.int64).contiguous()
     work = Q0.new_empty(3 * n)

@@ -44,12 +44,14 @@ def _torch_walk(*args):
 @pytest.mark.parametrize("order_name", ["traveling", "id", "surrounding"])
 @pytest.mark.parametrize("B", [1, 3])
 @pytest.mark.parametrize(("dtype", "tol"), [(torch.float64, 1e-12), (torch.float32, 1e-5)])
-def test_c_walk_equals_the_torch_walk(order_name, B, dtype, tol):
-    K, n = 17, 3 * 6  # T = 5 observed frames
+# state sizes on both sides of the kernel's 32-wide blocks, up to the default 3 (50 + 1)
+@pytest.mark.parametrize("n", [3, 18, 31, 32, 33, 64, 153])
+def test_c_walk_equals_the_torch_walk(order_name, B, dtype, tol, n):
+    K = 17
     args = _walk_inputs(B, K, n, dtype)
     order = torch.as_tensor(joint_order(order_name, K))
     with torch.no_grad():
-        assert native.usable(*args)
+        assert native.library() is not None
         got = native.walk(*args, order)
         expected = _torch_walk(*args, order)
     assert got.shape == (len(order), B, n)
@@ -75,14 +77,21 @@ def test_flat_walk_takes_the_c_walk_only_where_it_applies(monkeypatch):
 
 
 @needs_compiler
-def test_model_predicts_the_same_with_and_without_the_c_walk(monkeypatch):
-    model = SCRNN(ModelConfig(hidden_size=16, n_observed=6)).double().eval()
-    x = torch.randn(2, 6, 99, dtype=torch.float64, generator=torch.Generator().manual_seed(3))
+@pytest.mark.parametrize(("dtype", "tol"), [(torch.float64, 1e-12), (torch.float32, 1e-5)])
+@pytest.mark.parametrize("reading", ["flatten", "left3x3"])
+def test_model_predicts_the_same_with_and_without_the_c_walk(monkeypatch, dtype, tol, reading):
+    model = SCRNN(ModelConfig(hidden_size=16, n_observed=12, spatial_weights=reading))
+    model = model.to(dtype).eval()
+    x = torch.randn(2, 12, 99, dtype=dtype, generator=torch.Generator().manual_seed(3))
+    calls = []
+    real = native.walk
+    monkeypatch.setattr(native, "walk", lambda *a: calls.append(1) or real(*a))
     with torch.no_grad():
         with_c = model(x, 5)
         monkeypatch.setenv("SCRNN_NATIVE", "off")
         without = model(x, 5)
-    torch.testing.assert_close(with_c, without, atol=1e-12, rtol=1e-12)
+    assert len(calls) == 5  # one walk per predicted frame went to C
+    torch.testing.assert_close(with_c, without, atol=tol, rtol=tol)
 
 
 def test_switched_off_by_the_environment(monkeypatch):
@@ -125,13 +134,41 @@ def test_built_once_into_the_cache_folder(isolated_cache):
 
 
 @needs_compiler
-def test_wrong_shapes_are_refused_before_reaching_c():
+def test_inputs_c_cannot_take_are_refused_before_reaching_it():
     pre_zr, pre_c, Q0, W_q, W_c = _walk_inputs(1, 17, 12, torch.float32)
     order = torch.as_tensor(joint_order("id", 17))
     with pytest.raises(ValueError, match="W_c has shape"):
         native.walk(pre_zr, pre_c, Q0, W_q, W_c[:, :-1], order)
+    with pytest.raises(ValueError, match="pre_zr has shape"):
+        native.walk(torch.cat([pre_zr, pre_zr[..., :1]], -1), pre_c, Q0, W_q, W_c, order)
+    with pytest.raises(ValueError, match="Q0 is torch.float64"):
+        native.walk(pre_zr, pre_c, Q0.double(), W_q, W_c, order)
+    with pytest.raises(ValueError, match="W_q is torch.float32 on meta"):
+        native.walk(pre_zr, pre_c, Q0, W_q.to("meta"), W_c, order)
+    with pytest.raises(ValueError, match="order must be a 1-D tensor"):
+        native.walk(pre_zr, pre_c, Q0, W_q, W_c, order.float())
+    with pytest.raises(ValueError, match="order must be a 1-D tensor"):
+        native.walk(pre_zr, pre_c, Q0, W_q, W_c, order[None])
     with pytest.raises(IndexError, match="outside 0..16"):
         native.walk(pre_zr, pre_c, Q0, W_q, W_c, order + 1)
+
+
+@needs_compiler
+def test_a_compiler_command_with_arguments(monkeypatch):
+    if shutil.which("env") is None:
+        pytest.skip("no `env` command")
+    monkeypatch.setenv("CC", "env cc")
+    assert native.status() == "on: C walk built by `env cc`"
+
+
+@needs_compiler
+def test_a_cache_path_that_is_a_file_falls_back_to_the_users_temporary_folder(
+    monkeypatch, tmp_path
+):
+    blocker = tmp_path / "not-a-folder"
+    blocker.write_text("")
+    monkeypatch.setenv("SCRNN_CACHE", str(blocker))
+    assert native.status().startswith("on:")
 
 
 @needs_compiler
