@@ -28,6 +28,7 @@ import os
 import platform
 import shlex
 import shutil
+import stat
 import subprocess
 import tempfile
 from pathlib import Path
@@ -90,14 +91,29 @@ def _build(compiler: list[str], flags: tuple[str, ...], folder: Path) -> Path:
     return target
 
 
+def _private_temp_folder() -> Path:
+    """A temporary folder of this user's, reused by later processes: loading a library
+    from a folder that others can write would run their code, so a folder that is not
+    ours alone is never used (a fresh one is made instead)."""
+    if not hasattr(os, "getuid"):
+        return Path(tempfile.mkdtemp(prefix="scrnn-native-"))
+    uid = os.getuid()
+    path = Path(tempfile.gettempdir()) / f"scrnn-native-{uid}"
+    try:
+        path.mkdir(mode=0o700, exist_ok=True)
+        st = path.lstat()
+        if stat.S_ISDIR(st.st_mode) and st.st_uid == uid and not st.st_mode & 0o022:
+            return path
+    except OSError:
+        pass
+    return Path(tempfile.mkdtemp(prefix="scrnn-native-"))
+
+
 def _folders() -> list[Path]:
-    """Where to build, in turn: the cache folder (unless the cache is off), then one
-    temporary folder per user (reused by later processes)."""
+    """Where to build, in turn: the cache folder (unless the cache is off), then a
+    temporary folder of the user's."""
     folder = cache_dir()
-    own = (
-        Path(tempfile.gettempdir()) / f"scrnn-native-{os.getuid() if hasattr(os, 'getuid') else 0}"
-    )
-    return ([folder / "native"] if folder is not None else []) + [own]
+    return ([folder / "native"] if folder is not None else []) + [_private_temp_folder()]
 
 
 def _load_somewhere(compiler: list[str]) -> ctypes.CDLL:

@@ -193,3 +193,17 @@ def test_cache_off_builds_in_a_folder_of_its_own(monkeypatch, isolated_cache):
     before = sorted(isolated_cache.rglob("*"))
     assert native.status().startswith("on:")
     assert sorted(isolated_cache.rglob("*")) == before  # nothing written to the cache
+
+
+@needs_compiler
+def test_a_temporary_folder_others_can_write_is_not_used(monkeypatch, tmp_path):
+    """Loading a library from a folder that other users can write would run their code."""
+    import os
+
+    monkeypatch.setattr(native.tempfile, "gettempdir", lambda: str(tmp_path))
+    shared = tmp_path / f"scrnn-native-{os.getuid()}"
+    shared.mkdir()
+    shared.chmod(0o777)
+    assert native._private_temp_folder() != shared
+    shared.chmod(0o700)
+    assert native._private_temp_folder() == shared
