@@ -59,3 +59,29 @@ def test_unknown_config_is_named():
 
     with pytest.raises(ConfigError, match="unknown config 'laptop'.*paper, workshop"):
         bench.run_bench(configs=["paper", "laptop"], log=lambda _: None)
+
+
+def test_gpu_throughput_doubles_the_batch_until_memory_runs_out(monkeypatch):
+    """The GPU figures' logic, on the CPU: a batch above 16 is made to run out of memory."""
+    import torch
+
+    from scrnn_lite.config import model_config
+    from scrnn_lite.registry import build_model
+
+    real = bench.make_batch
+
+    def make_batch(cfg, batch, device, seed=0):
+        if batch > 16:
+            raise torch.OutOfMemoryError("CUDA out of memory (simulated)")
+        return real(cfg, batch, device, seed)
+
+    monkeypatch.setattr(bench, "make_batch", make_batch)
+    monkeypatch.setattr(torch.cuda, "empty_cache", lambda: None)
+    cfg = bench.BenchConfig("tiny", 8, 4, 8, 2)
+    model = build_model(model_config("scrnn", hidden_size=8, n_observed=8))
+    res = bench.gpu_throughput(model, cfg, torch.device("cpu"))
+    assert res["largest_batch"] == 16
+    assert list(res["by_batch"]) == ["4", "8", "16"]
+    assert res["steps_per_s_batch32"] == res["by_batch"]["4"]["steps_per_s"]  # cfg's batch
+    for batch, row in res["by_batch"].items():
+        assert row["sequences_per_s"] == pytest.approx(int(batch) * row["steps_per_s"])
