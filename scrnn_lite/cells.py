@@ -294,7 +294,7 @@ class SpatialGRU(nn.Module):
         W_m = self.W_m.weight.reshape(3 * n, n)
         return torch.addmm(self.bias().reshape(3 * n), M_obs.reshape(B * K, n), W_m.T)
 
-    def flat_weights(self, order: tuple[int, ...], device=None) -> FlatWeights:
+    def flat_weights(self, device=None) -> FlatWeights:
         """The weights of :meth:`flat_walk` in the layout its matmuls take, made once per
         forward pass instead of once per predicted frame."""
         n = 3 * self.T1
@@ -311,7 +311,6 @@ class SpatialGRU(nn.Module):
             # contiguous: the walk's matmuls run on [n, 2n] rows (and C needs them so)
             W_q=self.W_q.weight.reshape(2 * n, n).T.contiguous(),  # [W_zq; W_rq]^T
             W_c=self.W_cq.weight.reshape(n, n).T.contiguous(),  # W_cq^T
-            order=torch.as_tensor(order, device=device),
         )
 
     def flat_walk(
@@ -321,6 +320,7 @@ class SpatialGRU(nn.Module):
         O: torch.Tensor | None,  # [B, K, 3, T1]  co-attention context, or None
         Q0: torch.Tensor,  # [B, 3, T1]
         weights: FlatWeights,  # from flat_weights
+        order: torch.Tensor,  # [S]  the joint order as indices
     ) -> torch.Tensor:
         """:meth:`input_terms` and :meth:`walk` for the shared "flatten" reading, on the
         flattened states ``vec(Q)`` [B, n]: the same Eq. 17-20 with each sum of terms done
@@ -344,9 +344,9 @@ class SpatialGRU(nn.Module):
             Q0.reshape(B, n),
             weights.W_q,
             weights.W_c,
-            weights.order,
+            order,
         )
-        return states.reshape(len(weights.order), B, 3, T1)
+        return states.reshape(len(order), B, 3, T1)
 
     # --- the fast path of a shared column-wise reading, on the last column only -------
 
@@ -391,7 +391,6 @@ class FlatWeights(NamedTuple):
     W_o_c: torch.Tensor | None  # [n, n]  O -> C (joint_context_in_candidate)
     W_q: torch.Tensor  # [n, 2n]  [W_zq; W_rq]^T
     W_c: torch.Tensor  # [n, n]  W_cq^T
-    order: torch.Tensor  # [S]  the joint order as indices
 
 
 def visit_readout_index(order: tuple[int, ...], n_joints: int, how: str) -> list[list[int]]:

@@ -267,12 +267,13 @@ class SCRNN(nn.Module):
         T1 = 1 if self.last_column_only else T + 1
         flat_fast = self.config.fast_path and sgru.flat_shared
         column_fast = self.last_column_only and sgru.column_shared
-        order_index = torch.as_tensor(self.order, device=F.device) if column_fast else None
+        # the joint order as an index tensor, for the fast walks
+        order_index = torch.as_tensor(self.order, device=F.device)
         if not self.last_column_only:  # (else the observed columns never reach the output)
             M_obs = torch.cat([F_joints, F_joints.new_zeros(B, K, 3, 1)], -1)  # [B, K, 3, T+1]
             if flat_fast:
                 observed_terms = sgru.flat_observed_terms(M_obs)  # [B*K, 3 gates * 3(T+1)]
-                flat_weights = sgru.flat_weights(self.order, F.device)
+                flat_weights = sgru.flat_weights(F.device)
             else:
                 m_obs_terms = sgru.W_m(M_obs)  # [B, K, 3 gates, 3, T+1]
         use_alpha_skel_ctx = self.skel_context and self.skeleton_attention is not None
@@ -312,7 +313,7 @@ class SCRNN(nn.Module):
             # 7. spatial GRU along the joint order (Eq. 17-20)
             Q0 = Q_carry if Q_carry is not None else p.new_zeros(B, 3, T1)
             if flat_fast:
-                states = sgru.flat_walk(observed_terms, p_joints, O, Q0, flat_weights)
+                states = sgru.flat_walk(observed_terms, p_joints, O, Q0, flat_weights, order_index)
             else:
                 if self.last_column_only:
                     m_terms = sgru.W_m(p_joints[..., None], columns=cols)  # [B, K, 3, 3, 1]

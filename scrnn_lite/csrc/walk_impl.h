@@ -1,4 +1,5 @@
-/* One spatial-GRU walk (Eq. 17-20, shared "flatten" reading), written once for any REAL.
+/* One spatial-GRU walk (Eq. 17-20; the shared "flatten" reading, or a column-wise reading's
+ * last column, where n = 3), written once for any REAL.
  * Included by walk.c with REAL, EXP and WALK defined.
  *
  * Shapes (row-major, contiguous):
