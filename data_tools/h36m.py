@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .cache import cache_dir
 from .errors import DataError
 from .skeleton import FRAME_DIM
 
@@ -125,15 +126,6 @@ def parse_recording(path: str | os.PathLike, text: bytes | None = None) -> np.nd
 
 
 # --- the user's cache ----------------------------------------------------------------
-
-
-def cache_dir() -> Path | None:
-    """The parsed-data cache folder, or None when caching is off."""
-    env = os.environ.get("SCRNN_CACHE")
-    if env is not None:
-        return None if env.lower() in ("", "0", "off", "none") else Path(env)
-    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
-    return Path(base) / "scrnn-kit"
 
 
 def _cache_key(path: Path) -> str:

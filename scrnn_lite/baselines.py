@@ -31,77 +31,15 @@ import torch
 from torch import nn
 
 from .attention import SkeletonAttention
-from .cells import SAGRUCell
+from .cells import GRUCell, SAGRUCell, encode_observed
 from .config import ModelConfig
 from .errors import ConfigError
-from .mapping import PoseMapping
-from .scrnn import AttentionRecord
-
-# --- the shared interface -------------------------------------------------------------
-
-
-class _Predictor(nn.Module):
-    """The predictor interface: 99-d frames in and out, the model's own dims inside."""
-
-    name = ""  # the config's model name this class implements
-    min_observed = 2  # the encoder reads x_1 .. x_{T-1}: at least one frame
-
-    def __init__(self, config: ModelConfig, used_dims: np.ndarray | None = None):
-        super().__init__()
-        if config.model != self.name:
-            raise ConfigError(
-                f"{type(self).__name__} implements model {self.name!r}, "
-                f"but the config's model is {config.model!r}"
-            )
-        self.config = config
-        self.mapping = PoseMapping(config, used_dims)
-        self.d = self.mapping.dim
-
-    def forward(
-        self,
-        observed: torch.Tensor,  # [B, T, 99] normalised
-        horizon: int,
-        teacher: torch.Tensor | None = None,  # [B, horizon, 99] ground-truth future
-        return_attention: bool = False,
-    ):
-        """Normalised frames [B, T, 99] -> predictions [B, horizon, 99].
-
-        With ``return_attention`` also returns the attention record (``None`` for the
-        models that do not attend).
-        """
-        self._check_inputs(observed, horizon, teacher)
-        F = self.mapping.select(observed)  # [B, T, d]
-        feed_truth = teacher is not None and self.config.decoder_feed == "ground_truth"
-        teacher_pose = self.mapping.select(teacher) if feed_truth else None  # [B, horizon, d]
-        poses, record = self.forward_pose(F, horizon, teacher_pose, return_attention)
-        out = self.mapping.expand(poses, observed)  # [B, horizon, 99]
-        return (out, record) if return_attention else out
-
-    def forward_pose(self, F, horizon, teacher=None, return_attention=False):
-        """The model in its own dims: [B, T, d] -> ([B, horizon, d], record or None)."""
-        raise NotImplementedError
-
-    def _check_inputs(self, observed, horizon, teacher) -> None:
-        if observed.dim() != 3:
-            raise ConfigError(f"observed must be [B, T, 99], got shape {tuple(observed.shape)}")
-        if observed.shape[1] < self.min_observed:
-            raise ConfigError(
-                f"{type(self).__name__} needs at least {self.min_observed} observed frames, "
-                f"got {observed.shape[1]}"
-            )
-        if horizon < 1:
-            raise ConfigError(f"horizon must be >= 1, got {horizon}")
-        if teacher is not None and teacher.shape[1] < horizon - 1:
-            raise ConfigError(
-                f"teacher has {teacher.shape[1]} frames; horizon {horizon} needs at least "
-                f"{horizon - 1}"
-            )
-
+from .predictor import AttentionRecord, Predictor, next_input
 
 # --- zero velocity ----------------------------------------------------------------------
 
 
-class ZeroVelocity(_Predictor):
+class ZeroVelocity(Predictor):
     """Zero velocity (Martinez et al. 2017; the kit's sanity baseline, item 13).
 
     ``x~_n = x_T`` for ``n = 1..T'``, in all 99 dims (whatever the joint set and
@@ -113,7 +51,7 @@ class ZeroVelocity(_Predictor):
     min_observed = 1
 
     def forward(self, observed, horizon, teacher=None, return_attention=False):
-        self._check_inputs(observed, horizon, None)
+        self.check_inputs(observed, horizon)
         B, _, D = observed.shape
         out = observed[:, -1:].expand(B, horizon, D).clone()  # [B, horizon, 99]
         return (out, None) if return_attention else out
@@ -122,7 +60,7 @@ class ZeroVelocity(_Predictor):
 # --- encode-then-roll-out recurrent baselines -------------------------------------------
 
 
-class _Seq2Seq(_Predictor):
+class _Seq2Seq(Predictor):
     """A recurrent ``core`` run over the encoder frames, then rolled out one frame a step.
 
     ``core(u, state)``: inputs [B, L, d] and a state (``None`` = zero) -> outputs
@@ -130,9 +68,8 @@ class _Seq2Seq(_Predictor):
     ``config.residual``, ``x~_n = x~_{n-1} + y_n``.
 
     When every decoder input is known in advance (``teacher`` given under
-    ``decoder_feed = "ground_truth"``) and ``config.fast_path`` is on, the decoder runs
-    over ``[x_T, x^_1 .. x^_{T'-1}]`` in one call; the step-by-step loop gives the same
-    numbers.
+    ``decoder_feed = "ground_truth"``), the decoder runs over ``[x_T, x^_1 .. x^_{T'-1}]``
+    in one call; :meth:`roll_out`, the step-by-step loop, gives the same numbers.
     """
 
     def core(self, u: torch.Tensor, state):
@@ -143,21 +80,24 @@ class _Seq2Seq(_Predictor):
         return x_prev + y if self.config.residual else y
 
     def forward_pose(self, F, horizon, teacher=None, return_attention=False):
-        last_observed = F[:, -1]  # [B, d]
+        if teacher is None:
+            return self.roll_out(F, horizon), None
+        _, state = self.core(F[:, :-1], None)  # encoder over x_1 .. x_{T-1}
+        inputs = torch.cat([F[:, -1:], teacher[:, : horizon - 1]], 1)  # [B, T', d]
+        y, _ = self.core(inputs, state)  # [B, T', d], all steps in one call
+        return self.mapping.hold_constant(self._predict(y, inputs), F[:, -1:]), None
+
+    def roll_out(self, F, horizon: int, teacher=None) -> torch.Tensor:
+        """The decoder step by step: [B, T, d] -> [B, horizon, d]."""
         _, state = self.core(F[:, :-1], None)  # encoder over x_1 .. x_{T-1}
         x_prev = F[:, -1]  # x~_0 = x_T
-        if teacher is not None and self.config.fast_path:
-            inputs = torch.cat([x_prev[:, None], teacher[:, : horizon - 1]], 1)  # [B, T', d]
-            y, _ = self.core(inputs, state)  # [B, T', d]
-            poses = self.mapping.hold_constant(self._predict(y, inputs), last_observed[:, None])
-            return poses, None
         outputs = []
         for n in range(horizon):
             y, state = self.core(x_prev[:, None], state)  # [B, 1, d]
-            x_n = self.mapping.hold_constant(self._predict(y[:, 0], x_prev), last_observed)
+            x_n = self.mapping.hold_constant(self._predict(y[:, 0], x_prev), F[:, -1])
             outputs.append(x_n)
-            x_prev = x_n if teacher is None or n + 1 == horizon else teacher[:, n]
-        return torch.stack(outputs, dim=1), None  # [B, horizon, d]
+            x_prev = next_input(x_n, teacher, n)
+        return torch.stack(outputs, dim=1)  # [B, horizon, d]
 
 
 class ResGRU(_Seq2Seq):
@@ -283,7 +223,7 @@ class LSTM3LR(_Seq2Seq):
 # --- MHU ---------------------------------------------------------------------------------
 
 
-class MHU(_Predictor):
+class MHU(Predictor):
     """MHU of Tang, Ma, Liu and Zheng (IJCAI 2018), in the kit's assumed form (item 13).
 
     From the paper: a motion context that summarises all observed frames with respect to
@@ -318,56 +258,33 @@ class MHU(_Predictor):
             )
         d, H = self.d, config.hidden_size
         self.H = H
-        self.cell = SAGRUCell(d, H, context_in_candidate=config.skel_context_in_candidate)
-        self.encoder_cell = SAGRUCell(d, H, context=False) if config.encoder == "separate" else None
+        self.cell = SAGRUCell(d, H, config.skel_context_in_candidate)
+        self.encoder_cell = GRUCell(d, H) if config.encoder == "separate" else None
         self.skeleton_attention = SkeletonAttention(
             H, d, config.skel_attn_dim or d, config.tau_skel, config.skel_context_norm
         )
         self.W_o = nn.Linear(H + d, d)  # W_o, b_o on [h_n; h_a]
         self.W_g = nn.Linear(H + 2 * d, d)  # W_g, b_g on [h_n; h_a; x~_{n-1}]
 
-    def _attend(self, h_prev, keys, F):
-        """``alpha^e`` [B, T] and ``h_a`` [B, d] with the query ``h_{n-1}`` (Eq. 5-7)."""
-        att = self.skeleton_attention
-        alpha_skel = att.weights(att.query(h_prev), keys)
-        return alpha_skel, att.context(alpha_skel, F)
-
-    def encode(self, F: torch.Tensor, keys: torch.Tensor) -> torch.Tensor:
-        """``h_0`` [B, H]: the encoder over ``x_1 .. x_{T-1}`` from ``h = 0`` (item 4)."""
-        how = self.config.encoder
-        cell = self.encoder_cell if how == "separate" else self.cell
-        gx_all = cell.input_terms(F[:, :-1])  # [B, T-1, 3H], hoisted out of the loop
-        h = F.new_zeros(F.shape[0], self.H)
-        for t in range(F.shape[1] - 1):
-            ga = None
-            if how == "tied_context":
-                _, h_a = self._attend(h, keys, F)
-                ga = cell.context_terms(h_a)  # [B, 2H]
-            h = cell.step(gx_all[:, t], h, cell.W_h(h), ga)
-        return h
+    def encode(self, F: torch.Tensor) -> torch.Tensor:
+        """``h_0`` [B, H] from the observed frames ``F`` [B, T, d] (item 4)."""
+        return encode_observed(self.config.encoder, self.cell, self.encoder_cell,
+                               self.skeleton_attention, F, self.H)  # fmt: skip
 
     def forward_pose(self, F, horizon, teacher=None, return_attention=False):
         record = AttentionRecord() if return_attention else None
-        keys = self.skeleton_attention.keys(F)  # [B, T, a_e], once per sequence
-        h = self.encode(F, keys)  # h_0 [B, H]
+        h = self.encode(F)  # h_0 [B, H]
         x_prev = F[:, -1]  # x~_0 = x_T
-        last_observed = F[:, -1]
         outputs = []
         for n in range(horizon):
-            alpha_skel, h_a = self._attend(h, keys, F)  # [B, T], [B, d]
-            gx = self.cell.input_terms(x_prev)
-            h = self.cell.step(gx, h, self.cell.W_h(h), self.cell.context_terms(h_a))
+            alpha_skel, h_a = self.skeleton_attention(h, F)  # [B, T], [B, d]   (5)-(7)
+            h = self.cell(x_prev, h, h_a)  # (8)-(11)
             g = torch.sigmoid(self.W_g(torch.cat([h, h_a, x_prev], -1)))  # [B, d]
             x_n = g * self.W_o(torch.cat([h, h_a], -1)) + (1 - g) * x_prev  # [B, d]
-            x_n = self.mapping.hold_constant(x_n, last_observed)
+            x_n = self.mapping.hold_constant(x_n, F[:, -1])
             outputs.append(x_n)
             if record is not None:
                 record.add("alpha_skel", alpha_skel)
-            x_prev = x_n if teacher is None or n + 1 == horizon else teacher[:, n]
+            x_prev = next_input(x_n, teacher, n)
         poses = torch.stack(outputs, dim=1)  # [B, horizon, d]
         return poses, (record.finish() if record is not None else None)
-
-
-MODELS: dict[str, type[_Predictor]] = {
-    cls.name: cls for cls in (ZeroVelocity, ResGRU, ERD, LSTM3LR, MHU)
-}

@@ -5,7 +5,8 @@ For each named config it measures, in one run on the machine it runs on:
 - the training step (forward, backward, SGD step; median over repeats after a warm-up)
   of SC-RNN and of Res-GRU at the same hidden size, batch and lengths, and their ratio;
 - the latency of predicting one sequence 1 s (25 frames) ahead, median, for both;
-- for ``paper``: the same training step of the loop-by-loop oracle, and the speed-up;
+- for ``paper``: the same training step of the readable reference model (same weights),
+  and the fast model's speed-up over it;
 - the FLOPs of one SC-RNN training step (``torch.utils.flop_counter``) and the achieved
   GFLOP/s, beside a plain matmul of the recurrent core's shape (the hardware's pace);
 - on a GPU: steps per second at batch 32 and at the largest batch that fits.
@@ -29,9 +30,10 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from . import __version__, native
+from . import __version__
 from .config import model_config
 from .errors import ConfigError
+from .fast import native
 from .registry import build_model
 
 LATENCY_FRAMES = 25  # 1 s at 25 Hz
@@ -155,7 +157,7 @@ def matmul_gflops(batch: int, hidden: int, device, repeats: int = 20) -> float:
     return 2 * batch * hidden * 3 * hidden * n_inner / t / 1e9
 
 
-def bench_config(cfg: BenchConfig, device, repeats: int, with_oracle: bool, log) -> dict:
+def bench_config(cfg: BenchConfig, device, repeats: int, with_reference: bool, log) -> dict:
     torch.manual_seed(0)
     models = {
         "scrnn": build_model(model_config("scrnn", hidden_size=cfg.hidden_size,
@@ -202,21 +204,15 @@ def bench_config(cfg: BenchConfig, device, repeats: int, with_oracle: bool, log)
         f"{out['resgru']['train_step_gflop']:.1f} GFLOP ({out['flop_ratio']:.2f}x), achieved "
         f"{out['scrnn']['achieved_gflops']:.1f} vs {out['resgru']['achieved_gflops']:.1f} "
         f"GFLOP/s (plain [B,H]x[H,3H] matmul: {out['matmul_gflops']:.1f} GFLOP/s)")  # fmt: skip
-    if with_oracle:
-        from .oracle import oracle_forward
-
-        model = models["scrnn"]
-        model.train()
-
-        def fwd(x, n):
-            F = model.mapping.select(x)
-            poses, _ = oracle_forward(model, F, n)
-            return model.mapping.expand(poses, x)
-
-        t, times = median_time(training_step_fn(model, batch, cfg, fwd), 1, 0, device)
-        out["oracle"] = {"train_step_s": t}
+    if with_reference:
+        reference = build_model(models["scrnn"].config, fast=False).to(device)
+        reference.load_state_dict(models["scrnn"].state_dict())
+        reference.train()
+        t, _ = median_time(training_step_fn(reference, batch, cfg), 1, 0, device)
+        out["reference"] = {"train_step_s": t}
         out["speedup"] = t / out["scrnn"]["train_step_s"]
-        log(f"  oracle  train step {t * 1e3:8.1f} ms   speed-up of SC-RNN: {out['speedup']:.1f}x")
+        log(f"  reference train step {t * 1e3:8.1f} ms   speed-up of the fast model: "
+            f"{out['speedup']:.1f}x")  # fmt: skip
     if device.type == "cuda":
         out["gpu"] = gpu_throughput(models["scrnn"], cfg, device)
     return out
@@ -253,7 +249,7 @@ def environment(device) -> dict:
         "machine": platform.machine(),
         "device": str(device),
         "threads": torch.get_num_threads(),
-        "native_walk": native.status(),  # the C walk used when predicting (scrnn_lite.native)
+        "native_walk": native.status(),  # the C walk used when predicting (scrnn_lite.fast.native)
     }
     if device.type == "cuda":
         env["gpu"] = torch.cuda.get_device_name(device)

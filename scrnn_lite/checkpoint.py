@@ -26,7 +26,9 @@ from .config import RunConfig
 from .errors import ConfigError
 
 FORMAT = "scrnn-kit/checkpoint"
-FORMAT_VERSION = 1
+# 2: the paper's parameters under their own names (W_zx, ..., B_c); 1 stored them stacked
+# by gate. Format 1 checkpoints are upgraded on loading (upgrade_state_v1).
+FORMAT_VERSION = 2
 LAST, BEST = "last.pt", "best.pt"
 
 
@@ -89,6 +91,10 @@ def load_checkpoint(path: str | os.PathLike, map_location="cpu") -> dict[str, An
         raise ConfigError(f"{path}: not a readable checkpoint ({type(e).__name__}: {e})") from None
     if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
         raise ConfigError(f"{path}: not a scrnn-kit checkpoint")
+    if ckpt.get("format_version") == 1:
+        ckpt["model"] = upgrade_state_v1(ckpt["model"])
+        ckpt["config"] = RunConfig.from_dict(ckpt["config"], where=str(path)).to_dict()
+        ckpt["format_version"] = FORMAT_VERSION
     if ckpt.get("format_version") != FORMAT_VERSION:
         raise ConfigError(
             f"{path}: checkpoint format {ckpt.get('format_version')} written by scrnn-kit "
@@ -134,3 +140,64 @@ def load_model_state(model: torch.nn.Module, ckpt: dict) -> None:
             f"{ckpt.get('path', 'checkpoint')}: weights do not fit the model built from its "
             f"config ({' '.join(first)})"
         ) from None
+
+
+def _split(t: torch.Tensor, names: tuple[str, ...], dim: int) -> dict[str, torch.Tensor]:
+    return dict(zip(names, t.chunk(len(names), dim)))
+
+
+def upgrade_state_v1(state: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """A format-1 state dict (gates stacked, ``nn.Linear`` weights) in the format-2 layout
+    (the paper's names): the same numbers, split and renamed. Keys of models that did not
+    change (the recurrent baselines' ``torch.nn`` layers) pass through."""
+    out: dict[str, torch.Tensor] = {}
+    renamed = {
+        "readout.weight": "readout.W_p", "readout.bias": "readout.b_p",
+        "readout_out.weight": "readout_out.W_p", "readout_out.bias": "readout_out.b_p",
+        "gate.W_fh.weight": "gate.W_fh", "gate.W_fh.bias": "gate.b_h",
+        "gate.W_fm.weight": "gate.W_fm", "gate.W_fm.bias": "gate.b_m",
+        "skeleton_attention.U_eh.weight": "skeleton_attention.U_eh",
+        "skeleton_attention.U_ef.weight": "skeleton_attention.U_ef",
+        "joint_attention.U_cb.weight": "joint_attention.U_cb",
+        "joint_attention.U_cm.weight": "joint_attention.U_cm",
+    }  # fmt: skip
+    is_scrnn = any(k.startswith("spatial_gru.") for k in state)
+    for key, value in state.items():
+        prefix, _, rest = key.partition(".")
+        if prefix in ("cell", "encoder_cell") and rest in ("W_x.weight", "W_x.bias"):
+            names = ("W_zx", "W_rx", "W_cx") if rest == "W_x.weight" else ("b_z", "b_r", "b_c")
+            out.update({f"{prefix}.{n}": v for n, v in _split(value, names, 0).items()})
+        elif prefix in ("cell", "encoder_cell") and rest == "W_h.weight":
+            out.update({f"{prefix}.{n}": v for n, v in _split(value, ("W_zh", "W_rh"), 0).items()})
+        elif prefix in ("cell", "encoder_cell") and rest == "W_ch.weight":
+            out[f"{prefix}.W_ch"] = value
+        elif prefix in ("cell", "encoder_cell") and rest == "W_a.weight":
+            H = state[f"{prefix}.W_ch.weight"].shape[0]
+            names = ("W_za", "W_ra", "W_ca")[: value.shape[0] // H]
+            out.update({f"{prefix}.{n}": v for n, v in _split(value, names, 0).items()})
+        elif prefix == "spatial_gru":
+            out.update(_upgrade_spatial(rest, value, state))
+        elif key in renamed and (is_scrnn or not key.startswith("readout")):
+            out[renamed[key]] = value
+        else:
+            out[key] = value
+    return {k: v.contiguous() for k, v in out.items()}
+
+
+def _upgrade_spatial(rest: str, value: torch.Tensor, state: dict) -> dict[str, torch.Tensor]:
+    """One format-1 spatial GRU tensor ([(K,) gates, ...]) as the cells' parameters."""
+    names = {
+        "W_m.weight": ("W_zm", "W_rm", "W_cm"), "W_q.weight": ("W_zq", "W_rq"),
+        "W_cq.weight": ("W_cq",), "W_o.weight": ("W_zo", "W_ro", "W_co"),
+        "B": ("B_z", "B_r", "B_c"),
+    }[rest]  # fmt: skip
+    # per-joint weights carry a leading K: the bias [K, 3 gates, 3, T+1 | 1] has 4 dims
+    per_joint = state["spatial_gru.B"].dim() == 4
+    gates = value.shape[1 if per_joint else 0]
+    names = names[:gates]
+    if not per_joint:
+        return {f"spatial_gru.cell.{n}": value[g] for g, n in enumerate(names)}
+    return {
+        f"spatial_gru.cells.{k}.{n}": value[k, g]
+        for k in range(value.shape[0]) for g, n in enumerate(names)
+    }  # fmt: skip

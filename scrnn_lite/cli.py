@@ -17,9 +17,11 @@ import dataclasses
 import json
 import sys
 from pathlib import Path
+from typing import NamedTuple
 
 from data_tools.errors import DataError
 
+from .config import RESUMABLE_KEYS
 from .errors import ConfigError, TrainingStopped
 
 
@@ -55,38 +57,108 @@ def _parse_value(text: str):
         return text
 
 
-def apply_settings(run, settings: list[str]):
-    """``--set key=value``: ``model.key`` / ``train.key``, or a bare key of either (a bare
-    key of both, ``n_observed``, sets both: they must agree)."""
+class Setting(NamedTuple):
+    """One value for one config key, and where the user gave it (for messages)."""
+
+    source: str  # "--hidden-size 0", "--set model.rho=2"
+    key: str  # "model.hidden_size"
+    value: object
+
+
+# Each dedicated flag of `scrnn train` is shorthand for `--set KEY=VALUE` (argparse dest ->
+# config key): both go through apply_settings, fresh or resumed.
+TRAIN_FLAGS = {
+    "ablation": "model.ablation", "order": "model.joint_order",
+    "hidden_size": "model.hidden_size", "data": "train.data",
+    "iterations": "train.iterations", "batch_size": "train.batch_size",
+    "horizon": "train.n_future", "subjects": "train.training_subjects",
+    "actions": "train.actions", "device": "train.device", "seed": "train.seed",
+    "learning_rate": "train.learning_rate", "optimizer": "train.optimizer",
+    "objective": "train.objective", "validate_every": "train.validate_every",
+    "validation_subject": "train.validation_subject",
+}  # fmt: skip
+
+
+def _config_keys() -> tuple[set[str], set[str]]:
     from .config import ModelConfig, TrainConfig
 
-    model_keys = {f.name for f in dataclasses.fields(ModelConfig)}
-    train_keys = {f.name for f in dataclasses.fields(TrainConfig)}
-    model_changes, train_changes = {}, {}
-    for item in settings:
-        if "=" not in item:
-            raise ConfigError(f"--set {item!r}: expected key=value")
-        key, value = item.split("=", 1)
-        value = _parse_value(value)
-        section, _, name = key.rpartition(".")
-        if not section and name in model_keys and name in train_keys:
-            model_changes[name] = train_changes[name] = value
-        elif section == "model" or (not section and name in model_keys):
-            if name not in model_keys:
-                raise ConfigError(f"--set {key}: unknown model key; known: {sorted(model_keys)}")
-            model_changes[name] = value
-        elif section == "train" or (not section and name in train_keys):
-            if name not in train_keys:
-                raise ConfigError(f"--set {key}: unknown train key; known: {sorted(train_keys)}")
-            train_changes[name] = value
-        else:
+    return ({f.name for f in dataclasses.fields(ModelConfig)},
+            {f.name for f in dataclasses.fields(TrainConfig)})  # fmt: skip
+
+
+def parse_set(item: str) -> list[Setting]:
+    """``--set key=value``: ``model.key`` / ``train.key``, or a bare key of either (a bare
+    key of both sets both)."""
+    model_keys, train_keys = _config_keys()
+    if "=" not in item:
+        raise ConfigError(f"--set {item!r}: expected key=value")
+    key, text = item.split("=", 1)
+    value, source = _parse_value(text), f"--set {item}"
+    section, _, name = key.rpartition(".")
+    if section == "model" or (not section and name in model_keys):
+        if name not in model_keys:
+            raise ConfigError(f"--set {key}: unknown model key; known: {sorted(model_keys)}")
+        sections = ["model"] + (["train"] if not section and name in train_keys else [])
+    elif section == "train" or (not section and name in train_keys):
+        if name not in train_keys:
+            raise ConfigError(f"--set {key}: unknown train key; known: {sorted(train_keys)}")
+        sections = ["train"]
+    else:
+        raise ConfigError(
+            f"--set {key}: unknown key; use model.<key> or train.<key> "
+            f"(model keys: {sorted(model_keys)}; train keys: {sorted(train_keys)})"
+        )
+    return [Setting(source, f"{sec}.{name}", value) for sec in sections]
+
+
+def flag_settings(args) -> list[Setting]:
+    """The dedicated flags given (a value of 0 is a value), then every ``--set``."""
+    out = []
+    for dest, key in TRAIN_FLAGS.items():
+        value = getattr(args, dest, None)
+        if value is None:
+            continue
+        if dest == "validation_subject" and value < 0:  # -1: no validation
+            value = None
+        out.append(Setting(f"--{dest.replace('_', '-')} {getattr(args, dest)}", key, value))
+    for item in getattr(args, "set", None) or []:
+        out += parse_set(item)
+    return out
+
+
+def apply_settings(run, settings: list[Setting | str]):
+    """The run config with every setting applied, in order; a bad value names its flag."""
+    changes: dict[str, dict] = {"model": {}, "train": {}}
+    sources: dict[str, str] = {}
+    for s in settings:
+        for one in parse_set(s) if isinstance(s, str) else [s]:
+            section, _, name = one.key.partition(".")
+            changes[section][name] = one.value
+            sources[name] = one.source
+    try:
+        return dataclasses.replace(run, model=run.model.replace(**changes["model"]),
+                                   train=run.train.replace(**changes["train"]))  # fmt: skip
+    except ConfigError as e:
+        named = next((src for name, src in sources.items() if str(e).startswith(f"{name} =")), None)
+        raise ConfigError(f"{named}: {e}" if named else str(e)) from None
+
+
+def resumed_config(run, settings: list[Setting], where: str):
+    """A resumed run's config: settings that may change mid-run are applied and said;
+    any other that changes a value is an error naming its flag."""
+    for s in settings:
+        section, _, name = s.key.partition(".")
+        old = getattr(getattr(run, section), name)
+        if s.value == old or (isinstance(old, tuple) and list(old) == list(s.value or [])):
+            continue
+        if s.key not in RESUMABLE_KEYS:
             raise ConfigError(
-                f"--set {key}: unknown key; use model.<key> or train.<key> "
-                f"(model keys: {sorted(model_keys)}; train keys: {sorted(train_keys)})"
+                f"{s.source}: {s.key} cannot change when resuming {where} (it is {old!r}); "
+                f"what may change: {', '.join(RESUMABLE_KEYS)}. To train with it, start a new "
+                "run (--out) instead"
             )
-    return dataclasses.replace(
-        run, model=run.model.replace(**model_changes), train=run.train.replace(**train_changes)
-    )
+        print(f"resuming with {s.key} = {s.value!r} (was {old!r})", file=sys.stderr)
+    return apply_settings(run, settings)
 
 
 # --- subcommands ---------------------------------------------------------------------
@@ -116,30 +188,7 @@ def build_run_config(args):
         raise ConfigError(
             f"--ablation and --order are switches of SC-RNN, not of {run.model.model}"
         )
-    model_changes, train_changes = {}, {}
-    if args.ablation:
-        model_changes["ablation"] = args.ablation
-    if args.order:
-        model_changes["joint_order"] = args.order
-    if args.hidden_size:
-        model_changes["hidden_size"] = args.hidden_size
-    flags = [("data", "data"), ("iterations", "iterations"), ("batch_size", "batch_size"),
-             ("horizon", "n_future"), ("subjects", "training_subjects"),
-             ("actions", "actions"), ("device", "device"), ("seed", "seed"),
-             ("learning_rate", "learning_rate"), ("optimizer", "optimizer"),
-             ("objective", "objective"), ("validate_every", "validate_every")]  # fmt: skip
-    for flag, key in flags:
-        v = getattr(args, flag, None)
-        if v is not None:
-            train_changes[key] = v
-    if args.validation_subject is not None:
-        train_changes["validation_subject"] = (
-            None if args.validation_subject < 0 else args.validation_subject
-        )
-    run = dataclasses.replace(
-        run, model=run.model.replace(**model_changes), train=run.train.replace(**train_changes)
-    )
-    return apply_settings(run, args.set or [])
+    return apply_settings(run, flag_settings(args))
 
 
 def cmd_train(args) -> int:
@@ -152,15 +201,12 @@ def cmd_train(args) -> int:
         ckpt = load_checkpoint(run_dir / LAST) if (run_dir / LAST).is_file() else None
         if ckpt is None:
             raise ConfigError(f"--resume {run_dir}: no {LAST} to resume from")
+        for flag, given in (("--model", args.model), ("--config", args.config),
+                            ("--out", args.out), ("--overwrite", args.overwrite)):  # fmt: skip
+            if given:
+                raise ConfigError(f"{flag} with --resume: the run folder {run_dir} holds its own")
         run = RunConfig.from_dict(ckpt["config"], where=str(run_dir / LAST))
-        changes = {}
-        if args.iterations is not None:
-            changes["iterations"] = args.iterations
-        if args.device is not None:
-            changes["device"] = args.device
-        run = dataclasses.replace(run, train=run.train.replace(**changes))
-        if args.set:
-            run = apply_settings(run, args.set)  # checked against the checkpoint's config
+        run = resumed_config(run, flag_settings(args), str(run_dir))
     else:
         run = build_run_config(args)
         run_dir = Path(args.out) if args.out else default_run_dir(run)
@@ -307,7 +353,7 @@ def cmd_bench(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .config import ABLATIONS, CHOICES, MODELS, ORDERS
+    from .config import ABLATIONS, DEVICES, MODELS, OBJECTIVES, OPTIMIZERS, ORDERS
 
     p = argparse.ArgumentParser(prog="scrnn", description=__doc__.split("\n\n")[0])
     from . import __version__
@@ -332,14 +378,14 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--iterations", type=int)
     t.add_argument("--batch-size", type=int)
     t.add_argument("--learning-rate", type=float)
-    t.add_argument("--optimizer", choices=CHOICES["optimizer"])
-    t.add_argument("--objective", choices=CHOICES["objective"])
+    t.add_argument("--optimizer", choices=OPTIMIZERS)
+    t.add_argument("--objective", choices=OBJECTIVES)
     t.add_argument("--subjects", type=_csv_ints, help="training subjects, e.g. 1,6,7,8,9")
     t.add_argument("--validation-subject", type=int, help="-1 for none")
     t.add_argument("--validate-every", type=int)
     t.add_argument("--actions", type=_csv_strs, help="e.g. walking,eating (default: all)")
     t.add_argument("--seed", type=int)
-    t.add_argument("--device", choices=CHOICES["device"])
+    t.add_argument("--device", choices=DEVICES)
     t.add_argument("--config", help="a run config JSON (e.g. a run folder's config.json)")
     t.add_argument(
         "--set",
@@ -375,7 +421,7 @@ def build_parser() -> argparse.ArgumentParser:
             type=_windows_name,
             help="srnn8 (the paper's 8 seeded windows) or srnn256 (alias 256)",
         )
-        q.add_argument("--device", default="auto", choices=CHOICES["device"])
+        q.add_argument("--device", default="auto", choices=DEVICES)
 
     e = sub.add_parser("evaluate", help="score a predictor with the protocol")
     add_model_data(e)
@@ -410,7 +456,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--gzip", action="store_true", help="write .txt.gz")
     da.set_defaults(func=cmd_data)
 
-    b = sub.add_parser("bench", help="time SC-RNN against Res-GRU and the oracle")
+    b = sub.add_parser("bench", help="time SC-RNN against Res-GRU and the reference model")
     b.add_argument("--json")
     b.add_argument("--device", default="cpu", choices=("cpu", "cuda"))
     b.add_argument(

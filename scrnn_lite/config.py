@@ -15,68 +15,103 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import types
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar, Literal, NamedTuple, Union, get_args, get_origin, get_type_hints
 
 from .errors import ConfigError
 
-MODELS = ("scrnn", "resgru", "erd", "lstm3lr", "mhu", "zero-velocity")
-ABLATIONS = ("none", "no-sca", "no-skeleton-attention", "no-joint-attention")
-ORDERS = ("id", "traveling", "surrounding", "traveling-as-printed")
+# Allowed values, each a Literal type on the field it governs (reading-notes item in
+# the comment there); the tuples are for command-line choices and messages.
+Model = Literal["scrnn", "resgru", "erd", "lstm3lr", "mhu", "zero-velocity"]
+Ablation = Literal["none", "no-sca", "no-skeleton-attention", "no-joint-attention"]
+Order = Literal["id", "traveling", "surrounding", "traveling-as-printed"]
+Objective = Literal["mse+wgram", "wgram", "mse", "mse+gram_pair"]
+GramNorm = Literal["T_obs", "T_future", "none"]
+Optimizer = Literal["sgd", "rmsprop", "adam"]
+Device = Literal["auto", "cpu", "cuda"]
+MODELS, ABLATIONS, ORDERS = get_args(Model), get_args(Ablation), get_args(Order)
+OBJECTIVES, GRAM_NORMS = get_args(Objective), get_args(GramNorm)
+OPTIMIZERS, DEVICES = get_args(Optimizer), get_args(Device)
 
-# Allowed values of every string-valued switch (reading-notes item in the comment).
-CHOICES: dict[str, tuple] = {
-    "model": MODELS,
-    "joint_set": ("paper17", "paper17_clavicles", "varying21", "all_varying"),  # 1
-    "side_convention": ("h36m", "mirrored"),  # 1
-    "root_channels": ("rotation_increment", "zero"),  # 1
-    "include_translation": (False, "as_joint"),  # 1
-    "dropped_dims_fill": ("last_observed", "train_mean"),  # 1
-    "hidden_reading": ("readout", "literal", "readout_split"),  # 2
-    "skel_context_norm": ("mean_T", "none"),  # 3
-    "encoder": ("tied_context", "tied_no_context", "separate"),  # 4
-    "decoder_feed": ("prediction", "ground_truth"),  # 4
-    "joint_pool": ("sum", "mean"),  # 5
-    "joint_attn_bias": ("shared", "per_joint"),  # 5
-    "joint_context_norm": ("mean_K_minus_1", "none"),  # 6
-    "joint_order": ORDERS,  # 7
-    "spatial_weights": ("flatten", "left3x3", "per_column"),  # 8
-    "spatial_bias": ("matrix", "vector"),  # 8
-    "spatial_weight_sharing": ("shared", "per_joint"),  # 8
-    "q0_policy": ("zeros", "carry"),  # 8
-    "revisit_readout": ("last", "first", "mean"),  # 8
-    "ablation": ABLATIONS,  # 12
-    "no_sca_reading": ("drop_contexts", "uniform_attention"),  # 12
-    "objective": ("mse+wgram", "wgram", "mse", "mse+gram_pair"),  # 10
-    "gram_norm": ("T_obs", "T_future", "none"),  # 10
-    "gram_weights_from": ("ground_truth", "prediction"),  # 10
-    "loss_space": ("normalized", "raw"),  # 10
-    "optimizer": ("sgd", "rmsprop", "adam"),  # 11
-    "validation_windows": ("srnn8", "srnn256"),
-    "device": ("auto", "cpu", "cuda"),
-}
+# keys that may change when a run is resumed: how long, where, how often it reports
+RESUMABLE_KEYS = ("train.iterations", "train.device", "train.validate_every",
+                  "train.checkpoint_every", "train.log_every")  # fmt: skip
+
+# keys of configs written by earlier versions that no longer exist: dropped on reading
+# (fast_path: the fast model is chosen where the model is built; train.n_observed: one
+# n_observed, the model's)
+_RETIRED_KEYS = {"ModelConfig": ("fast_path",), "TrainConfig": ("n_observed",)}
 
 
-_TYPES = {"str": str, "bool": bool, "int": int, "float": float, "None": type(None)}
+def _type_ok(t, value) -> bool:
+    """``value`` has the (resolved) annotation ``t``; an int is accepted for a float."""
+    origin, args = get_origin(t), get_args(t)
+    if origin is Literal:
+        return any(value == a and type(value) is type(a) for a in args)
+    if origin in (Union, types.UnionType):
+        return any(_type_ok(a, value) for a in args)
+    if origin is tuple:
+        return isinstance(value, tuple) and all(_type_ok(args[0], v) for v in value)
+    if t is type(None):
+        return value is None
+    if t is float:
+        return isinstance(value, int | float) and not isinstance(value, bool)
+    if t is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    return isinstance(value, t)
 
 
-def _check_type(f: dataclasses.Field, value) -> None:
-    """The value of a field has its annotated type (``int | None``, ``tuple[int, ...]``...):
-    a value from JSON or the command line of the wrong kind gets a message naming the key,
-    not a failure deep inside the model. An int is accepted for a float."""
-    allowed = []
-    for part in str(f.type).split("|"):
-        part = part.strip()
-        allowed.append(tuple if part.startswith("tuple") else _TYPES[part])
-    ok = any(
-        (t is float and isinstance(value, int | float) and not isinstance(value, bool))
-        or (t is int and isinstance(value, int) and not isinstance(value, bool))
-        or (t not in (int, float) and isinstance(value, t))
-        for t in allowed
-    )
-    if not ok:
-        names = " or ".join(str(f.type).replace("tuple[int, ...]", "list of int").split(" | "))
-        raise ConfigError(f"{f.name} = {value!r} is not valid; expected {names}")
+def _describe(t) -> str:
+    """An annotation in words: ``one of ['a', 'b']``, ``int or None``, ``list of int``."""
+    origin, args = get_origin(t), get_args(t)
+    if origin is Literal:
+        return f"one of {list(args)}"
+    if origin in (Union, types.UnionType):
+        return " or ".join(_describe(a) for a in args)
+    if origin is tuple:
+        return f"list of {_describe(args[0])}"
+    return "None" if t is type(None) else t.__name__
+
+
+def _check_type(name: str, t, value) -> None:
+    """A value from JSON or the command line of the wrong kind gets a message naming the
+    key, not a failure deep inside the model."""
+    if _type_ok(t, value):
+        return
+    if get_origin(t) is Literal or (
+        get_origin(t) in (Union, types.UnionType)
+        and any(get_origin(a) is Literal for a in get_args(t))
+    ):
+        raise ConfigError(f"{name} = {value!r} is not valid; choose {_describe(t)}")
+    raise ConfigError(f"{name} = {value!r} is not valid; expected {_describe(t)}")
+
+
+@dataclass(frozen=True)
+class Range:
+    """The valid numbers of a field: ``low <= v <= high`` (either end open or absent).
+    ``None`` where the field allows it, and each element of a tuple, are checked too."""
+
+    low: float | None = None
+    high: float | None = None
+    open_low: bool = False
+    open_high: bool = False
+    finite: bool = True
+
+    def holds(self, v: float) -> bool:
+        if self.finite and not math.isfinite(v):
+            return False
+        if self.low is not None and (v <= self.low if self.open_low else v < self.low):
+            return False
+        return self.high is None or (v < self.high if self.open_high else v <= self.high)
+
+    def __str__(self) -> str:
+        parts = []
+        if self.low is not None:
+            parts.append(f"{'>' if self.open_low else '>='} {self.low}")
+        if self.high is not None:
+            parts.append(f"{'<' if self.open_high else '<='} {self.high}")
+        return " and ".join(parts) + ("" if self.finite else " (inf allowed)")
 
 
 class _Serializable:
@@ -91,6 +126,7 @@ class _Serializable:
     @classmethod
     def from_dict(cls, d: dict[str, Any], where: str = "config"):
         names = {f.name for f in dataclasses.fields(cls)}
+        d = {k: v for k, v in d.items() if k not in _RETIRED_KEYS.get(cls.__name__, ())}
         unknown = sorted(set(d) - names)
         if unknown:
             raise ConfigError(
@@ -109,16 +145,14 @@ class _Serializable:
         return self.from_dict({**self.to_dict(), **changes}, where=f"{type(self).__name__} change")
 
     def _check(self) -> None:
+        hints = get_type_hints(type(self))
         for f in dataclasses.fields(self):
-            _check_type(f, getattr(self, f.name))
-            if f.name in CHOICES:
-                v = getattr(self, f.name)
-                if v is None and f.default is None:
-                    continue
-                if v not in CHOICES[f.name]:
-                    raise ConfigError(
-                        f"{f.name} = {v!r} is not valid; choose one of {list(CHOICES[f.name])}"
-                    )
+            _check_type(f.name, hints[f.name], getattr(self, f.name))
+        for name, valid in getattr(self, "_ranges", {}).items():
+            value = getattr(self, name)
+            values = value if isinstance(value, tuple) else () if value is None else (value,)
+            if not all(valid.holds(v) for v in values):
+                raise ConfigError(f"{name} = {value!r} is out of range; expected {valid}")
 
 
 @dataclass(frozen=True)
@@ -130,64 +164,65 @@ class ModelConfig(_Serializable):
     residual connection).
     """
 
-    model: str = "scrnn"
+    model: Model = "scrnn"
     # --- item 1: which dims the model reads and predicts
-    joint_set: str = "paper17"  # "all_varying": every non-ignored dim (54), no joints
-    side_convention: str = "h36m"
-    root_channels: str = "rotation_increment"
-    include_translation: bool | str = False
+    # "all_varying": every non-ignored dim (54), no joints
+    joint_set: Literal["paper17", "paper17_clavicles", "varying21", "all_varying"] = "paper17"
+    side_convention: Literal["h36m", "mirrored"] = "h36m"
+    root_channels: Literal["rotation_increment", "zero"] = "rotation_increment"
+    include_translation: Literal[False, "as_joint"] = False
     mask_constant_dims: bool = True
-    dropped_dims_fill: str = "last_observed"
+    dropped_dims_fill: Literal["last_observed", "train_mean"] = "last_observed"
     n_observed: int = 50  # T: the flattened spatial GRU's weights are 3(T+1) wide
     # --- item 2: hidden size and read-out
-    hidden_reading: str = "readout"
+    hidden_reading: Literal["readout", "literal", "readout_split"] = "readout"
     hidden_size: int = 1024
     # --- item 3: skeleton attention (Eq. 5-7)
     skel_attn_dim: int | None = None  # a_e; None = d
     tau_skel: float = 1.0
-    skel_context_norm: str = "mean_T"
+    skel_context_norm: Literal["mean_T", "none"] = "mean_T"
     # --- item 4: encoder, SA-GRU (Eq. 8-11), decoder
-    encoder: str = "tied_context"
+    encoder: Literal["tied_context", "tied_no_context", "separate"] = "tied_context"
     skel_context_in_candidate: bool = False
-    decoder_feed: str = "prediction"
+    decoder_feed: Literal["prediction", "ground_truth"] = "prediction"
     residual: bool = False
     # --- item 5: joint attention (Eq. 13-14)
-    joint_pool: str = "sum"
+    joint_pool: Literal["sum", "mean"] = "sum"
     joint_attn_dim: int = 3
-    joint_attn_bias: str = "shared"
+    joint_attn_bias: Literal["shared", "per_joint"] = "shared"
     tau_joint: float = 1.0
     # --- item 6: co-attention (Eq. 15-16)
-    joint_context_norm: str = "mean_K_minus_1"
+    joint_context_norm: Literal["mean_K_minus_1", "none"] = "mean_K_minus_1"
     # --- item 7-8: joint order and spatial GRU (Eq. 17-20)
-    joint_order: str = "traveling"
-    spatial_weights: str = "flatten"
-    spatial_bias: str = "matrix"
-    spatial_weight_sharing: str = "shared"
-    q0_policy: str = "zeros"
-    revisit_readout: str = "last"
+    joint_order: Order = "traveling"
+    spatial_weights: Literal["flatten", "left3x3", "per_column"] = "flatten"
+    spatial_bias: Literal["matrix", "vector"] = "matrix"
+    spatial_weight_sharing: Literal["shared", "per_joint"] = "shared"
+    q0_policy: Literal["zeros", "carry"] = "zeros"
+    revisit_readout: Literal["last", "first", "mean"] = "last"
     joint_context_in_candidate: bool = False
     # --- item 9: spatial confidence gate (Eq. 22)
     rho: float = 1.0
     rho_learnable: bool = False
     # --- item 12: ablations (Table 3)
-    ablation: str = "none"
-    no_sca_reading: str = "drop_contexts"
+    ablation: Ablation = "none"
+    no_sca_reading: Literal["drop_contexts", "uniform_attention"] = "drop_contexts"
     # --- baselines (item 13)
     num_layers: int = 1  # stacked recurrent layers (ERD: 2, LSTM-3LR: 3)
     erd_encoder_sizes: tuple[int, ...] = (500, 500)
     erd_decoder_sizes: tuple[int, ...] = (500, 100)
     input_noise_std: float = 0.0  # ERD / LSTM-3LR noisy-input training (max std)
-    # --- implementation (no change in results; tested against the oracle)
-    fast_path: bool = True  # e.g. last-column-only spatial GRU under "left3x3"
+
+    _ranges: ClassVar[dict[str, Range]] = {
+        "n_observed": Range(2), "hidden_size": Range(1), "skel_attn_dim": Range(1),
+        "tau_skel": Range(0, open_low=True), "joint_attn_dim": Range(1),
+        "tau_joint": Range(0, open_low=True), "rho": Range(0, open_low=True),
+        "num_layers": Range(1), "erd_encoder_sizes": Range(1), "erd_decoder_sizes": Range(1),
+        "input_noise_std": Range(0),
+    }  # fmt: skip
 
     def __post_init__(self):
         self._check()
-        if self.hidden_size < 1 or self.n_observed < 2:
-            raise ConfigError("hidden_size must be >= 1 and n_observed >= 2")
-        for name in ("tau_skel", "tau_joint", "rho"):
-            v = getattr(self, name)
-            if not (isinstance(v, int | float) and v > 0 and math.isfinite(v)):
-                raise ConfigError(f"{name} = {v!r} must be a finite number > 0")
         if self.model == "scrnn" and self.joint_set == "all_varying":
             raise ConfigError("joint_set 'all_varying' has no joints; SC-RNN needs a joint set")
         if self.joint_order != "id" and (
@@ -216,26 +251,34 @@ class ModelConfig(_Serializable):
         return a != "no-skeleton-attention", a != "no-joint-attention", True, True
 
 
-_MODEL_DEFAULTS: dict[str, dict[str, Any]] = {
-    "scrnn": {},
+class ModelDefaults(NamedTuple):
+    """What a model changes of the :class:`ModelConfig` defaults, and the objective it is
+    trained with when ``TrainConfig.objective`` is None (item 10)."""
+
+    config: dict[str, Any]
+    objective: Objective = "mse"
+
+
+MODEL_DEFAULTS: dict[str, ModelDefaults] = {
+    "scrnn": ModelDefaults({}, "mse+wgram"),
     # Martinez et al.: tied GRU seq2seq on all varying dims, residual, sampling-based
-    "resgru": {"joint_set": "all_varying", "residual": True},
+    "resgru": ModelDefaults({"joint_set": "all_varying", "residual": True}),
     # Fragkiadaki et al. as in the SRNN code: 2 x LSTM 1000, noisy teacher-forced inputs
-    "erd": {"joint_set": "all_varying", "hidden_size": 1000, "num_layers": 2,
-            "decoder_feed": "ground_truth", "input_noise_std": 0.75},
-    "lstm3lr": {"joint_set": "all_varying", "hidden_size": 1000, "num_layers": 3,
-                "decoder_feed": "ground_truth", "input_noise_std": 0.75},
-    # Tang et al. (assumed form, reading notes item 13)
-    "mhu": {"joint_set": "all_varying"},
-    "zero-velocity": {"joint_set": "all_varying"},
+    "erd": ModelDefaults({"joint_set": "all_varying", "hidden_size": 1000, "num_layers": 2,
+                          "decoder_feed": "ground_truth", "input_noise_std": 0.75}),
+    "lstm3lr": ModelDefaults({"joint_set": "all_varying", "hidden_size": 1000, "num_layers": 3,
+                              "decoder_feed": "ground_truth", "input_noise_std": 0.75}),
+    # Tang et al. (assumed form, reading notes item 13), with the pair gram loss
+    "mhu": ModelDefaults({"joint_set": "all_varying"}, "mse+gram_pair"),
+    "zero-velocity": ModelDefaults({"joint_set": "all_varying"}),
 }  # fmt: skip
 
 
-def model_config(model: str = "scrnn", **overrides) -> ModelConfig:
+def model_config(model: Model = "scrnn", **overrides) -> ModelConfig:
     """The config of ``model`` with its own defaults, then ``overrides``."""
-    if model not in _MODEL_DEFAULTS:
+    if model not in MODEL_DEFAULTS:
         raise ConfigError(f"unknown model {model!r}; choose one of {list(MODELS)}")
-    return ModelConfig(model=model, **{**_MODEL_DEFAULTS[model], **overrides})
+    return ModelConfig(model=model, **{**MODEL_DEFAULTS[model].config, **overrides})
 
 
 @dataclass(frozen=True)
@@ -249,18 +292,17 @@ class TrainConfig(_Serializable):
     training_subjects: tuple[int, ...] = (1, 6, 7, 8, 9)
     validation_subject: int | None = 11
     actions: tuple[str, ...] | None = None  # None = all actions present
-    n_observed: int = 50  # T
-    n_future: int = 10  # T' (10 short term, 25 long term)
+    n_future: int = 10  # T' (10 short term, 25 long term); T is the model's n_observed
     # --- objective (item 10)
-    objective: str | None = None  # None: the model's own ("mse+wgram" for SC-RNN)
+    objective: Objective | None = None  # None: the model's own ("mse+wgram" for SC-RNN)
     gram_weight: float | None = None  # None: 0.01 for T' = 10, 0.002 for T' = 25
     gram_rbf_tau: float = 2.0
-    gram_norm: str = "T_obs"
-    gram_weights_from: str = "ground_truth"
-    loss_space: str = "normalized"
+    gram_norm: GramNorm = "T_obs"
+    gram_weights_from: Literal["ground_truth", "prediction"] = "ground_truth"
+    loss_space: Literal["normalized", "raw"] = "normalized"
     mhu_gram_weight: float = 0.01  # weight of the pair gram loss in "mse+gram_pair" (item 13)
     # --- optimiser and schedule (item 11)
-    optimizer: str = "sgd"
+    optimizer: Optimizer = "sgd"
     learning_rate: float = 5e-4
     momentum: float = 0.9
     lr_decay: float = 0.95
@@ -271,28 +313,30 @@ class TrainConfig(_Serializable):
     input_noise_ramp: int = 3300  # steps over which ERD / LSTM-3LR input noise grows
     # --- validation and logging
     validate_every: int = 1000
-    validation_windows: str = "srnn8"
+    validation_windows: Literal["srnn8", "srnn256"] = "srnn8"
     checkpoint_every: int = 1000
     log_every: int = 50
     # --- reproducibility
     seed: int = 0
-    device: str = "auto"
+    device: Device = "auto"
     synthetic_seed: int = 0
+
+    _ranges: ClassVar[dict[str, Range]] = {
+        "training_subjects": Range(1), "validation_subject": Range(1), "n_future": Range(1),
+        "gram_weight": Range(0), "gram_rbf_tau": Range(0, open_low=True, finite=False),
+        "mhu_gram_weight": Range(0), "learning_rate": Range(0, open_low=True),
+        "momentum": Range(0, 1, open_high=True), "lr_decay": Range(0, 1, open_low=True),
+        "lr_decay_every": Range(1), "batch_size": Range(1), "iterations": Range(0),
+        # a negative clip would turn descent into ascent; None switches clipping off
+        "grad_clip": Range(0, open_low=True), "input_noise_ramp": Range(0),
+        "validate_every": Range(1), "checkpoint_every": Range(1), "log_every": Range(1),
+        "seed": Range(0), "synthetic_seed": Range(0),
+    }  # fmt: skip
 
     def __post_init__(self):
         self._check()
-        if self.n_future < 1 or self.n_observed < 2:
-            raise ConfigError("n_future must be >= 1 and n_observed >= 2")
-        if self.batch_size < 1 or self.iterations < 0:
-            raise ConfigError("batch_size must be >= 1 and iterations >= 0")
-        if self.validate_every < 1 or self.checkpoint_every < 1 or self.log_every < 1:
-            raise ConfigError("validate_every, checkpoint_every and log_every must be >= 1")
-        if not self.gram_rbf_tau > 0:
-            raise ConfigError(f"gram_rbf_tau = {self.gram_rbf_tau!r} must be > 0 (inf: unweighted)")
-        for name in ("gram_weight", "mhu_gram_weight"):
-            v = getattr(self, name)
-            if v is not None and not v >= 0:
-                raise ConfigError(f"{name} = {v!r} must be >= 0")
+        if not self.training_subjects:
+            raise ConfigError("training_subjects = (): name at least one subject")
 
     @property
     def effective_gram_weight(self) -> float:
@@ -300,6 +344,11 @@ class TrainConfig(_Serializable):
         if self.gram_weight is not None:
             return self.gram_weight
         return 0.01 if self.n_future <= 10 else 0.002
+
+
+def objective_of(run: RunConfig) -> Objective:
+    """The objective a run trains with: its own, else its model's default."""
+    return run.train.objective or MODEL_DEFAULTS[run.model.model].objective
 
 
 @dataclass(frozen=True)

@@ -93,7 +93,7 @@ def run_demo(out: Path, iterations: int | None = None, seed: int = 0, progress: 
     for name, run in demo_runs(iterations, seed).items():
         say(
             f"\ntraining {name} for {iterations} steps (hidden {DEMO_HIDDEN}, batch "
-            f"{run.train.batch_size}, T {run.train.n_observed}, T' {run.train.n_future})"
+            f"{run.train.batch_size}, T {run.model.n_observed}, T' {run.train.n_future})"
         )
         run_dir = out / "runs" / run.model.model
         train(run, run_dir, progress=progress, dataset=data)

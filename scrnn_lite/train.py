@@ -47,16 +47,11 @@ from .checkpoint import (
     load_model_state,
     make_checkpoint,
 )
-from .config import RunConfig
+from .config import RESUMABLE_KEYS, RunConfig, objective_of
 from .errors import ConfigError, TrainingStopped
 from .evaluate import ModelPredictor, evaluate, model_horizons
 from .losses import training_loss
 from .registry import build_model, is_trainable
-
-# config keys that may change when a run is resumed (more iterations, another device)
-RESUMABLE_CHANGES = ("train.iterations", "train.device")
-DEFAULT_OBJECTIVE = {"scrnn": "mse+wgram", "mhu": "mse+gram_pair"}  # others: "mse"
-
 
 # --- data ----------------------------------------------------------------------------
 
@@ -184,8 +179,51 @@ def make_optimizer(params, cfg) -> torch.optim.Optimizer:
     return torch.optim.Adam(params, lr=cfg.learning_rate)
 
 
-def objective_of(run: RunConfig) -> str:
-    return run.train.objective or DEFAULT_OBJECTIVE.get(run.model.model, "mse")
+class NonFiniteLoss(Exception):
+    """The loss of a training step is NaN or infinite (no update was made)."""
+
+
+def train_step(model, observed, future, objective, optimizer, grad_clip=None, teacher=None,
+               is_finite: Callable[[float], bool] = math.isfinite) -> dict:  # fmt: skip
+    """One optimisation step on one batch: predict, score, backpropagate, clip, update.
+
+    ``observed`` [B, T, 99] and ``future`` [B, T', 99] normalised; ``objective(pred,
+    future)`` -> ``(loss, terms)`` (:func:`make_objective`); ``teacher`` the frames fed
+    back under ``decoder_feed = "ground_truth"`` (default: ``future``). Returns the loss
+    terms (floats), the gradient norm before clipping among them.
+    """
+    prediction = model(observed, future.shape[1], future if teacher is None else teacher)
+    loss, terms = objective(prediction, future)
+    if not is_finite(loss.item()):
+        raise NonFiniteLoss(loss.item())
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    if grad_clip is not None:
+        terms["grad_norm"] = float(torch.nn.utils.clip_grad_norm_(model.parameters(), grad_clip))
+    optimizer.step()
+    return terms
+
+
+def make_objective(run: RunConfig, loss_columns: torch.Tensor, stats: NormStats):
+    """The training objective of ``run`` (item 10) as ``objective(pred, future) -> (loss,
+    terms)`` on normalised frames [B, T', 99]: the model's loss columns only, in normalised
+    or raw units (``loss_space``)."""
+    cfg, name = run.train, objective_of(run)
+    weight = cfg.mhu_gram_weight if name == "mse+gram_pair" else cfg.effective_gram_weight
+
+    def objective(pred: torch.Tensor, future: torch.Tensor):
+        p, t = pred[..., loss_columns], future[..., loss_columns]
+        if cfg.loss_space == "raw":
+            std = torch.as_tensor(stats.std, dtype=p.dtype, device=p.device)[loss_columns]
+            mean = torch.as_tensor(stats.mean, dtype=p.dtype, device=p.device)[loss_columns]
+            p, t = p * std + mean, t * std + mean
+        return training_loss(
+            p, t, objective=name, gram_weight=weight, gram_rbf_tau=cfg.gram_rbf_tau,
+            gram_norm=cfg.gram_norm, n_observed=run.model.n_observed,
+            gram_weights_from=cfg.gram_weights_from,
+        )  # fmt: skip
+
+    return objective
 
 
 def input_noise_std(step: int, model_cfg, train_cfg) -> float:
@@ -234,12 +272,8 @@ class Trainer:
             else open_dataset(self.cfg.data, seed=self.cfg.synthetic_seed)
         )
         cfg = self.cfg
-        self.length = cfg.n_observed + cfg.n_future
-        if run.model.n_observed != cfg.n_observed:
-            raise ConfigError(
-                f"model.n_observed = {run.model.n_observed} but train.n_observed = "
-                f"{cfg.n_observed}; they must agree"
-            )
+        self.n_observed = run.model.n_observed
+        self.length = self.n_observed + cfg.n_future
         self.fresh_start = not resume
         if not resume and not overwrite and (self.run_dir / LAST).is_file():
             raise ConfigError(
@@ -257,6 +291,7 @@ class Trainer:
         with torch.random.fork_rng(devices=[]):  # model init: seeded, global RNG untouched
             torch.manual_seed(cfg.seed)
             self.model = build_model(run.model, self.stats.used_dims).to(self.device)
+        self.objective = make_objective(run, self.model.mapping.loss_columns, self.stats)
         self.trainable = is_trainable(self.model)
         self.optimizer = make_optimizer(self.model.parameters(), cfg) if self.trainable else None
         self.np_rng = np.random.default_rng([cfg.seed, self.dist.rank])
@@ -282,7 +317,7 @@ class Trainer:
         if not path.is_file():
             raise ConfigError(f"--resume {self.run_dir}: no {LAST} to resume from")
         ckpt = load_checkpoint(path)
-        check_same_config(ckpt, self.run_cfg, ignore=RESUMABLE_CHANGES)
+        check_same_config(ckpt, self.run_cfg, ignore=RESUMABLE_KEYS)
         saved_world = ckpt.get("world_size", 1)
         if saved_world != self.dist.world_size:
             raise ConfigError(
@@ -324,37 +359,16 @@ class Trainer:
 
     # --- one step ------------------------------------------------------------------
 
-    def loss_on(self, batch: torch.Tensor) -> tuple[torch.Tensor, dict]:
-        """Objective of one batch [B, T+T', 99] (normalised)."""
-        cfg, mcfg = self.cfg, self.run_cfg.model
-        observed, future = batch[:, : cfg.n_observed], batch[:, cfg.n_observed :]
-        std = input_noise_std(self.step, mcfg, cfg)
-        if std > 0:  # the noisy-input curriculum perturbs inputs, never the targets
-            noise = torch.randn(batch.shape, generator=self.noise_gen).to(batch) * std
-            observed = observed + noise[:, : cfg.n_observed]
-            teacher = future + noise[:, cfg.n_observed :]
-        else:
-            teacher = future
-        teacher = teacher if mcfg.decoder_feed == "ground_truth" else None
-        pred = self.net(observed, cfg.n_future, teacher)
-        cols = self.model.mapping.loss_columns
-        p, t = pred[..., cols], future[..., cols]
-        if cfg.loss_space == "raw":
-            std_t = torch.as_tensor(self.stats.std, dtype=p.dtype, device=p.device)[cols]
-            mean_t = torch.as_tensor(self.stats.mean, dtype=p.dtype, device=p.device)[cols]
-            p, t = p * std_t + mean_t, t * std_t + mean_t
-        objective = objective_of(self.run_cfg)
-        return training_loss(
-            p, t,
-            objective=objective,
-            gram_weight=(
-                cfg.mhu_gram_weight if objective == "mse+gram_pair" else cfg.effective_gram_weight
-            ),
-            gram_rbf_tau=cfg.gram_rbf_tau,
-            gram_norm=cfg.gram_norm,
-            n_observed=cfg.n_observed,
-            gram_weights_from=cfg.gram_weights_from,
-        )  # fmt: skip
+    def split(self, batch: torch.Tensor):
+        """A batch [B, T+T', 99] as ``(observed, future, teacher)``: the noisy-input
+        curriculum (ERD, LSTM-3LR) perturbs the inputs, never the targets."""
+        T = self.n_observed
+        observed, future = batch[:, :T], batch[:, T:]
+        std = input_noise_std(self.step, self.run_cfg.model, self.cfg)
+        if std == 0:
+            return observed, future, future
+        noise = torch.randn(batch.shape, generator=self.noise_gen).to(batch) * std
+        return observed + noise[:, :T], future, future + noise[:, T:]
 
     def train_step(self) -> dict:
         cfg = self.cfg
@@ -363,27 +377,23 @@ class Trainer:
         )
         for g in self.optimizer.param_groups:
             g["lr"] = learning_rate(self.step, cfg)
-        loss, terms = self.loss_on(batch)
-        if not self.dist.all_finite(loss.item()):
+        observed, future, teacher = self.split(batch)
+        try:
+            terms = train_step(self.net, observed, future, self.objective, self.optimizer,
+                               cfg.grad_clip, teacher, is_finite=self.dist.all_finite)  # fmt: skip
+        except NonFiniteLoss as e:
             saved = (
                 f"The last good checkpoint is {self.run_dir / LAST} (step {self._last_saved_step})"
                 if (self.run_dir / LAST).is_file()
                 else "no checkpoint was written yet"
             )
             raise TrainingStopped(
-                f"the loss became {loss.item()} at step {self.step + 1}; stopped. {saved}; "
+                f"the loss became {e.args[0]} at step {self.step + 1}; stopped. {saved}; "
                 "lower learning_rate or set grad_clip"
-            )
-        self.optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        grad_norm = None
-        if cfg.grad_clip is not None:
-            grad_norm = float(
-                torch.nn.utils.clip_grad_norm_(self.model.parameters(), cfg.grad_clip)
-            )
-        self.optimizer.step()
+            ) from None
         self.step += 1
-        return {**terms, "lr": self.optimizer.param_groups[0]["lr"], "grad_norm": grad_norm}
+        return {**terms, "lr": self.optimizer.param_groups[0]["lr"],
+                "grad_norm": terms.get("grad_norm")}  # fmt: skip
 
     # --- validation ----------------------------------------------------------------
 

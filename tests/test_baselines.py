@@ -11,10 +11,11 @@ from torch import nn
 
 from data_tools import protocol
 from scrnn_lite import config as config_module
-from scrnn_lite.baselines import ERD, LSTM3LR, MHU, MODELS, ResGRU, ZeroVelocity
+from scrnn_lite.baselines import ERD, LSTM3LR, MHU, ResGRU, ZeroVelocity
 from scrnn_lite.config import model_config
 from scrnn_lite.errors import ConfigError
 from scrnn_lite.mapping import default_used_dims
+from scrnn_lite.registry import REFERENCE
 
 T = 8  # observed frames (small: the tests are about structure, not the paper's T = 50)
 B = 3
@@ -65,6 +66,9 @@ def _n_params(model: nn.Module) -> int:
 
 
 # ---------------------------------------------------------------- interface
+
+
+MODELS = {name: cls for name, cls in REFERENCE.items() if name != "scrnn"}
 
 
 def test_models_dict_covers_every_baseline_name():
@@ -300,7 +304,10 @@ def _mhu_oracle(model: MHU, observed: torch.Tensor, horizon: int):
 
     def context(h):  # Eq. 5-7 with the query h_{n-1}
         beta = torch.stack(
-            [torch.tanh(att.U_eh(h) + att.U_ef(x[:, j]) + att.b_e) @ att.w_e for j in range(n_obs)],
+            [
+                torch.tanh(h @ att.U_eh.T + x[:, j] @ att.U_ef.T + att.b_e) @ att.w_e
+                for j in range(n_obs)
+            ],
             1,
         )  # [B, T]
         alpha = torch.softmax(beta / model.config.tau_skel, -1)
@@ -363,7 +370,7 @@ def test_mhu_open_carry_gate_gives_the_readout():
 def test_mhu_parameter_count():
     model = _build("mhu")
     d, h = 54, H
-    sagru = (3 * h * d + 3 * h) + 2 * h * h + h * h + 2 * h * d  # W_x, W_h, W_ch, W_a
+    sagru = (3 * h * d + 3 * h) + 3 * h * h + 2 * h * d  # W_*x, b_*, W_*h, W_za, W_ra
     attention = d * h + d * d + 2 * d  # U_eh, U_ef, b_e, w_e (a_e = d)
     highway = ((h + d) * d + d) + ((h + 2 * d) * d + d)  # W_o, W_g
     assert _n_params(model) == sagru + attention + highway
@@ -372,7 +379,7 @@ def test_mhu_parameter_count():
 def test_mhu_separate_encoder_is_an_independent_cell():
     tied = _build("mhu", seed=3)
     separate = _build("mhu", seed=3, encoder="separate")
-    assert separate.encoder_cell is not None and separate.encoder_cell.W_a is None
+    assert separate.encoder_cell is not None and not hasattr(separate.encoder_cell, "W_za")
     # copying the decoder cell's gate weights into the separate encoder and dropping the
     # context gives the "tied_no_context" encoder
     no_context = _build("mhu", seed=3, encoder="tied_no_context")
@@ -388,7 +395,7 @@ def test_mhu_separate_encoder_is_an_independent_cell():
 
 def _plain(model: MHU) -> dict[str, torch.Tensor]:
     """The decoder cell's weights without the context terms."""
-    return {k: v for k, v in model.cell.state_dict().items() if not k.startswith("W_a")}
+    return {k: v for k, v in model.cell.state_dict().items() if k not in ("W_za", "W_ra")}
 
 
 # ---------------------------------------------------------------- teacher forcing
@@ -420,13 +427,11 @@ def test_teacher_forcing_follows_decoder_feed(name):
 def test_one_pass_teacher_forcing_equals_the_loop(name):
     observed = _frames(B, T, seed=15, dtype=torch.float64)
     teacher = _frames(B, 6, seed=16, dtype=torch.float64)
-    fast = _build(name, dtype=torch.float64, decoder_feed="ground_truth")
-    loop = _build(name, dtype=torch.float64, decoder_feed="ground_truth", fast_path=False)
-    loop.load_state_dict(fast.state_dict())
+    model = _build(name, dtype=torch.float64, decoder_feed="ground_truth")
+    F, F_teacher = model.mapping.select(observed), model.mapping.select(teacher)
     with torch.no_grad():
-        torch.testing.assert_close(
-            fast(observed, 6, teacher=teacher), loop(observed, 6, teacher=teacher)
-        )
+        one_pass, _ = model.forward_pose(F, 6, F_teacher)
+        torch.testing.assert_close(one_pass, model.roll_out(F, 6, F_teacher))
 
 
 # ---------------------------------------------------------------- training

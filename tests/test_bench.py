@@ -28,8 +28,8 @@ def test_bench_report_has_the_promised_figures(tiny_configs, tmp_path):
     paper = report["configs"]["paper"]
     pairs = zip(paper["scrnn"]["train_step_times_s"], paper["resgru"]["train_step_times_s"])
     assert report["vs_resgru"] == statistics.median(a / b for a, b in pairs)
-    assert report["speedup"] == paper["oracle"]["train_step_s"] / paper["scrnn"]["train_step_s"]
-    assert "oracle" not in report["configs"]["workshop"]  # the oracle runs on "paper" only
+    assert report["speedup"] == paper["reference"]["train_step_s"] / paper["scrnn"]["train_step_s"]
+    assert "reference" not in report["configs"]["workshop"]  # the reference runs on "paper" only
     assert paper["scrnn"]["train_step_gflop"] > paper["resgru"]["train_step_gflop"] > 0
     assert paper["flop_ratio"] == (
         paper["scrnn"]["train_step_gflop"] / paper["resgru"]["train_step_gflop"]

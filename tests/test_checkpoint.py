@@ -3,6 +3,7 @@ version and config checks, and run-folder resolution."""
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 import torch
 
@@ -19,6 +20,7 @@ from scrnn_lite.checkpoint import (
     config_differences,
     load_checkpoint,
     load_model_state,
+    make_checkpoint,
     resolve,
 )
 from scrnn_lite.config import RunConfig, TrainConfig, model_config
@@ -30,7 +32,7 @@ from scrnn_lite.train import train
 def tiny_run(**model_changes) -> RunConfig:
     return RunConfig(
         model_config("resgru", **{"hidden_size": 16, "n_observed": 10, **model_changes}),
-        TrainConfig(data="synthetic", n_observed=10, n_future=4, batch_size=4, iterations=2,
+        TrainConfig(data="synthetic", n_future=4, batch_size=4, iterations=2,
                     validate_every=2, checkpoint_every=1, log_every=1, validation_subject=11,
                     device="cpu"),
     )  # fmt: skip
@@ -228,3 +230,82 @@ def test_weights_that_do_not_fit_the_model_are_a_config_error(run_dir):
     bigger = build_model(tiny_run(hidden_size=32).model, used_dims)
     with pytest.raises(ConfigError, match="weights do not fit the model built from its config"):
         load_model_state(bigger, ckpt)
+
+
+# --- format 1 (gates stacked) ----------------------------------------------------------
+
+
+def _as_format_1(state: dict) -> dict:
+    """A format-2 SC-RNN or MHU state dict written the way format 1 stored it: each cell's
+    gates stacked in ``nn.Linear`` weights, the spatial GRU's gates in one tensor each."""
+    out, rest = {}, dict(state)
+    for c in ("cell", "encoder_cell"):
+        if f"{c}.W_zx" not in rest:
+            continue
+
+        def pop(*names, c=c):
+            return torch.cat([rest.pop(f"{c}.{n}") for n in names])
+
+        out[f"{c}.W_x.weight"] = pop("W_zx", "W_rx", "W_cx")
+        out[f"{c}.W_x.bias"] = pop("b_z", "b_r", "b_c")
+        out[f"{c}.W_h.weight"] = pop("W_zh", "W_rh")
+        out[f"{c}.W_ch.weight"] = rest.pop(f"{c}.W_ch")
+        ctx = [n for n in ("W_za", "W_ra", "W_ca") if f"{c}.{n}" in rest]
+        if ctx:
+            out[f"{c}.W_a.weight"] = pop(*ctx)
+    joints = sorted({int(k.split(".")[2]) for k in rest if k.startswith("spatial_gru.cells.")})
+    cells = [f"spatial_gru.cells.{k}." for k in joints] or ["spatial_gru.cell."]
+    groups = {"W_m.weight": ("W_zm", "W_rm", "W_cm"), "W_q.weight": ("W_zq", "W_rq"),
+              "W_cq.weight": ("W_cq",), "W_o.weight": ("W_zo", "W_ro", "W_co"),
+              "B": ("B_z", "B_r", "B_c")}  # fmt: skip
+    for old, names in groups.items():
+        present = [n for n in names if cells[0] + n in rest]
+        if present:
+            per_cell = [torch.stack([rest.pop(c + n) for n in present]) for c in cells]
+            out[f"spatial_gru.{old}"] = torch.stack(per_cell) if joints else per_cell[0]
+    linear = {"readout.W_p": "readout.weight", "readout.b_p": "readout.bias",
+              "gate.W_fh": "gate.W_fh.weight", "gate.b_h": "gate.W_fh.bias",
+              "gate.W_fm": "gate.W_fm.weight", "gate.b_m": "gate.W_fm.bias",
+              "skeleton_attention.U_eh": "skeleton_attention.U_eh.weight",
+              "skeleton_attention.U_ef": "skeleton_attention.U_ef.weight",
+              "joint_attention.U_cb": "joint_attention.U_cb.weight",
+              "joint_attention.U_cm": "joint_attention.U_cm.weight"}  # fmt: skip
+    for key, value in rest.items():
+        out[linear.get(key, key)] = value
+    return out
+
+
+@pytest.mark.parametrize(
+    "model, switches",
+    [("scrnn", {}), ("scrnn", {"spatial_weight_sharing": "per_joint", "spatial_bias": "vector",
+                               "joint_context_in_candidate": True, "encoder": "separate"}),
+     ("scrnn", {"spatial_weights": "per_column", "skel_context_in_candidate": True}),
+     ("scrnn", {"ablation": "no-sca"}), ("mhu", {}), ("resgru", {})],
+    ids=["scrnn", "per-joint", "per-column", "no-sca", "mhu", "resgru"],
+)  # fmt: skip
+def test_a_format_1_state_dict_upgrades_to_the_same_weights(model, switches):
+    from scrnn_lite.checkpoint import upgrade_state_v1
+
+    built = build_model(model_config(model, hidden_size=8, n_observed=4, **switches))
+    state = built.state_dict()
+    upgraded = upgrade_state_v1(_as_format_1(state))
+    assert upgraded.keys() == state.keys()
+    for key in state:
+        assert torch.equal(upgraded[key], state[key]), key
+
+
+def test_a_format_1_checkpoint_loads_and_predicts_as_before(tmp_path):
+    model = build_model(model_config("scrnn", hidden_size=8, n_observed=4))
+    stats = NormStats(np.zeros(99), np.ones(99), np.zeros(99, dtype=bool))
+    ckpt = make_checkpoint(RunConfig(model.config, TrainConfig()), stats, model, None, 3, {})
+    old_config = ckpt["config"]
+    old_config["train"]["n_observed"] = 4  # what format 1 wrote
+    atomic_save({**ckpt, "format_version": 1, "model": _as_format_1(ckpt["model"]),
+                 "config": old_config}, tmp_path / "old.pt")  # fmt: skip
+    loaded = load_checkpoint(tmp_path / "old.pt")
+    assert loaded["format_version"] == 2 and "n_observed" not in loaded["config"]["train"]
+    fresh = build_model(model.config)
+    load_model_state(fresh, loaded)
+    x = torch.randn(2, 4, 99)
+    with torch.no_grad():
+        assert torch.equal(fresh(x, 3), model(x, 3))

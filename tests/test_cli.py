@@ -188,7 +188,7 @@ def test_train_writes_a_run_folder(capsys, trained):
             "loss.png"} <= {p.name for p in trained.iterdir()}  # fmt: skip
     config = json.loads((trained / "config.json").read_text())
     assert config["model"]["hidden_size"] == 16
-    assert config["model"]["n_observed"] == config["train"]["n_observed"] == 10
+    assert config["model"]["n_observed"] == 10 and "n_observed" not in config["train"]
     assert config["train"]["n_future"] == 4 and config["train"]["iterations"] == 3
     assert config["train"]["training_subjects"] == [1, 6, 7, 8, 9]
     assert [r["step"] for r in log_rows(trained) if "loss" in r] == [1, 2, 3]
@@ -222,8 +222,43 @@ def test_resume_with_another_config_is_exit_2_naming_the_key(capsys, trained, tm
     code, _, err = run_cli(capsys, "train", "--resume", run_dir, "--set",
                            "model.hidden_size=32", "--quiet")  # fmt: skip
     assert code == 2
-    assert "model.hidden_size: 16 -> 32" in assert_one_line_error(err, "train")
+    msg = assert_one_line_error(err, "train")
+    assert "--set model.hidden_size=32: model.hidden_size cannot change when resuming" in msg
     assert load_checkpoint(run_dir / LAST)["step"] == 3  # nothing was overwritten
+
+
+@pytest.mark.parametrize("flag", [["--learning-rate", "0.1"], ["--batch-size", "8"],
+                                  ["--model", "resgru"], ["--out", "elsewhere"]])  # fmt: skip
+def test_resume_refuses_a_flag_that_cannot_change_naming_it(capsys, trained, tmp_path, flag):
+    """Today's flags go through the same path as --set: none is dropped silently."""
+    run_dir = tmp_path / "run"
+    shutil.copytree(trained, run_dir)
+    code, _, err = run_cli(capsys, "train", "--resume", run_dir, *flag, "--quiet")
+    assert code == 2
+    assert flag[0] in assert_one_line_error(err, "train")
+    assert load_checkpoint(run_dir / LAST)["step"] == 3
+
+
+def test_resume_applies_and_says_a_flag_that_may_change(capsys, trained, tmp_path):
+    run_dir = tmp_path / "run"
+    shutil.copytree(trained, run_dir)
+    code, _, err = run_cli(capsys, "train", "--resume", run_dir, "--iterations", "4", "--quiet")
+    assert code == 0
+    assert "resuming with train.iterations = 4 (was 3)" in err
+    assert load_checkpoint(run_dir / LAST)["step"] == 4
+
+
+@pytest.mark.parametrize("flag, key", [(["--hidden-size", "0"], "hidden_size"),
+                                       (["--iterations", "-1"], "iterations"),
+                                       (["--set", "train.lr_decay_every=0"], "lr_decay_every"),
+                                       (["--set", "train.grad_clip=-1"], "grad_clip")])  # fmt: skip
+def test_a_value_out_of_range_is_exit_2_naming_flag_and_range(capsys, tmp_path, flag, key):
+    """0 is a value, not "not given"; every numeric key has its range."""
+    code, _, err = run_cli(capsys, "train", *flag, "--out", tmp_path / "r", "--quiet")
+    assert code == 2
+    msg = assert_one_line_error(err, "train")
+    assert flag[0] in msg and f"{key} = " in msg and "out of range; expected" in msg
+    assert not (tmp_path / "r").exists()
 
 
 def test_resume_of_a_folder_without_checkpoint_is_exit_2(capsys, tmp_path):

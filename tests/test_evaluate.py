@@ -147,7 +147,7 @@ def test_a_model_trained_on_fewer_frames_reads_the_last_of_the_window(windows, s
 def test_load_run_restores_the_trained_predictions(dataset, windows, tmp_path):
     run = RunConfig(
         model_config("scrnn", hidden_size=16, n_observed=10),
-        TrainConfig(data="synthetic", n_observed=10, n_future=4, batch_size=4, iterations=2,
+        TrainConfig(data="synthetic", n_future=4, batch_size=4, iterations=2,
                     validate_every=2, checkpoint_every=2, log_every=1, device="cpu"),
     )  # fmt: skip
     trainer = Trainer(run, tmp_path, progress=False, dataset=dataset)

@@ -8,10 +8,10 @@ import pytest
 import torch
 
 from data_tools.skeleton import joint_order
-from scrnn_lite import native
 from scrnn_lite.config import ModelConfig
-from scrnn_lite.fastpath import flat_walk
-from scrnn_lite.scrnn import SCRNN
+from scrnn_lite.fast import FastSCRNN as SCRNN
+from scrnn_lite.fast import native
+from scrnn_lite.fast.walk import flat_walk
 
 needs_compiler = pytest.mark.skipif(
     shutil.which("cc") is None, reason="no C compiler `cc` on this machine"

@@ -1,4 +1,4 @@
-"""Properties of the vectorised SC-RNN that the equations fix exactly (reading notes,
+"""Properties of the reference SC-RNN that the equations fix exactly (reading notes,
 items 2-9 and 12): shapes, normalised attention weights, what each ablation removes, the
 column-wise consequence of "left3x3", m^joint = p, the range of gamma, the literal hidden
 reading, gradients, determinism, config errors; and a training smoke test.
@@ -14,8 +14,11 @@ import torch
 
 from data_tools.skeleton import FRAME_DIM
 from data_tools.synthetic import generate_recording
+from scrnn_lite.attention import CoAttention, Removed, UniformSkeletonAttention
+from scrnn_lite.cells import GRUCell
 from scrnn_lite.config import ABLATIONS, ORDERS, ModelConfig
 from scrnn_lite.errors import ConfigError
+from scrnn_lite.fast import FastSCRNN
 from scrnn_lite.losses import mse
 from scrnn_lite.scrnn import SCRNN
 
@@ -27,11 +30,11 @@ def _config(**switches) -> ModelConfig:
     return ModelConfig(**{"hidden_size": H, "n_observed": T, **switches})
 
 
-def _model(config: ModelConfig, seed: int = 0, dtype=DTYPE) -> SCRNN:
+def _model(config: ModelConfig, seed: int = 0, dtype=DTYPE, cls=SCRNN) -> SCRNN:
     """A model built from ``seed`` (PyTorch's default init) without touching the global RNG."""
     with torch.random.fork_rng():
         torch.manual_seed(seed)
-        return SCRNN(config).to(dtype)
+        return cls(config).to(dtype)
 
 
 def _frames(model: SCRNN, seed: int = 1, scale: float = 1.0) -> torch.Tensor:
@@ -40,19 +43,22 @@ def _frames(model: SCRNN, seed: int = 1, scale: float = 1.0) -> torch.Tensor:
 
 
 class _Capture:
-    """Records the first input (pre-hook) or the output (hook) of a module at every call."""
+    """Records input ``arg`` (pre-hook) or the output (hook; its item ``item`` when it is a
+    tuple) of a module at every call."""
 
-    def __init__(self, module, output: bool = False):
+    def __init__(self, module, output: bool = False, arg: int = 0, item: int | None = None):
         self.values: list[torch.Tensor] = []
+        self.arg, self.item = arg, item
         if output:
             self.handle = module.register_forward_hook(self._out)
         else:
             self.handle = module.register_forward_pre_hook(self._in)
 
     def _in(self, module, args):
-        self.values.append(args[0].detach().clone())
+        self.values.append(args[self.arg].detach().clone())
 
     def _out(self, module, args, out):
+        out = out if self.item is None else out[self.item]
         self.values.append(out.detach().clone())
 
     def __enter__(self):
@@ -78,7 +84,7 @@ SHAPE_CONFIGS = [
     {"hidden_reading": "literal"},
     {"hidden_reading": "readout_split"},
     {"spatial_weights": "left3x3"},
-    {"spatial_weights": "per_column", "fast_path": False},
+    {"spatial_weights": "per_column"},
     {"joint_set": "varying21", "joint_order": "id"},
     *({"ablation": a} for a in ABLATIONS),
     {"ablation": "no-sca", "no_sca_reading": "uniform_attention"},
@@ -133,14 +139,12 @@ def test_attention_weights_are_distributions(switches):
 def test_without_joint_attention_context_is_mean_of_other_joints(skel_ablated):
     """alpha_kl = 1: O_k = 1/(K-1) sum_{l != k} [F_a(l*, 1:T), p(l*)] (Eq. 15-16)."""
     ablation = "no-sca" if skel_ablated else "no-joint-attention"
-    # the plain path: the hook reads O where SpatialLinear W_o receives it (the fast
-    # path multiplies by W_o.weight directly; test_oracle.py checks the two agree)
-    config = _config(ablation=ablation, no_sca_reading="uniform_attention", fast_path=False)
+    config = _config(ablation=ablation, no_sca_reading="uniform_attention")
     model = _model(config)
-    assert model.joint_attention is None
+    assert isinstance(model.joint_attention, Removed)
     assert not any(n.startswith("joint_attention") for n, _ in model.named_parameters())
     F = _frames(model)
-    with _Capture(model.spatial_gru.W_o) as O, _Capture(model.readout, output=True) as p:
+    with _Capture(model.co_attention, output=True) as O, _Capture(model.readout, output=True) as p:
         _, record = model.forward_pose(F, HORIZON, return_attention=True)
     assert record.alpha_joint is None
     assert len(O.values) == len(p.values) == HORIZON
@@ -157,13 +161,12 @@ def test_without_skeleton_attention_context_is_plain_mean(norm):
     """alpha^e_j = 1: h_a = (1/T) sum_j x_j (Eq. 7; the sum under "none"), the same in the
     encoder and at every decoding step; F_a = F inside the co-attention map; no
     skeleton-attention parameters exist."""
-    model = _model(
-        _config(ablation="no-skeleton-attention", skel_context_norm=norm, fast_path=False)
-    )  # plain path: the hooks see W_o's input
-    assert model.skeleton_attention is None
+    model = _model(_config(ablation="no-skeleton-attention", skel_context_norm=norm))
+    assert isinstance(model.skeleton_attention, UniformSkeletonAttention)
     assert not any("skeleton_attention" in n for n, _ in model.named_parameters())
     F = _frames(model)
-    with _Capture(model.cell.W_a) as h_a, _Capture(model.spatial_gru.W_o) as O:
+    h_a_hook = _Capture(model.skeleton_attention, output=True, item=1)
+    with h_a_hook as h_a, _Capture(model.co_attention, output=True) as O:
         with _Capture(model.readout, output=True) as p:
             _, record = model.forward_pose(F, HORIZON, return_attention=True)
     assert record.alpha_skel is None
@@ -183,45 +186,48 @@ def test_without_sca_drop_contexts_has_no_context_weights():
     """ "no-sca" / "drop_contexts": no W_a (Eq. 8-9) and no W_o (Eq. 17-18), no attention
     modules; both branches and the gate remain."""
     model = _model(_config(ablation="no-sca", no_sca_reading="drop_contexts"))
-    assert model.cell.W_a is None and model.spatial_gru.W_o is None
-    assert model.skeleton_attention is None and model.joint_attention is None
+    assert type(model.cell) is GRUCell and model.spatial_gru.cell.W_zo is None
+    assert isinstance(model.skeleton_attention, UniformSkeletonAttention)
+    assert isinstance(model.joint_attention, Removed) and isinstance(model.co_attention, Removed)
     names = [n for n, _ in model.named_parameters()]
-    assert not any(
-        part in n for n in names for part in ("W_a", "W_o", "skeleton_attention", "joint_attention")
-    )
-    assert any(n.startswith("spatial_gru.W_m") for n in names)
-    assert any(n.startswith("gate.W_fh") for n in names)
+    context = ("W_za", "W_ra", "W_zo", "W_ro", "skeleton_attention", "joint_attention")
+    assert not any(part in n for n in names for part in context)
+    assert {"spatial_gru.cell.W_zm", "gate.W_fh", "cell.W_zh"} <= set(names)
     _, record = model.forward_pose(_frames(model), HORIZON, return_attention=True)
     assert record.alpha_skel is None and record.alpha_joint is None
     assert record.gamma is not None
     full = _model(_config())
-    assert full.cell.W_a is not None and full.spatial_gru.W_o is not None
+    assert full.cell.W_za is not None and full.spatial_gru.cell.W_zo is not None
+    assert isinstance(full.co_attention, CoAttention)
     uniform = _model(_config(ablation="no-sca", no_sca_reading="uniform_attention"))
-    assert uniform.cell.W_a is not None and uniform.spatial_gru.W_o is not None
+    assert uniform.cell.W_za is not None and uniform.spatial_gru.cell.W_zo is not None
 
 
 # ------------------------------------------------------------ item 8's consequence
 
 
+@pytest.mark.parametrize("cls", [SCRNN, FastSCRNN], ids=["reference", "fast"])
 @pytest.mark.parametrize(
     "spatial_weights, reaches", [("left3x3", False), ("per_column", False), ("flatten", True)]
 )
 def test_history_in_co_attention_map_reaches_prediction_only_under_flatten(
-    spatial_weights, reaches
+    spatial_weights, reaches, cls
 ):
     """With W_za = W_ra = 0 the skeleton attention acts only through F_a(:, 1:T), the
     observed columns of the co-attention map. Changing its parameters changes alpha^e, and
     the prediction changes under "flatten" but not under the column-wise readings
-    (item 8), also with the fast path off, where those columns are computed."""
-    model = _model(_config(spatial_weights=spatial_weights, fast_path=False))
+    (item 8): in the reference, which computes every column, and in the fast model, which
+    computes the last one only."""
+    model = _model(_config(spatial_weights=spatial_weights), cls=cls)
     with torch.no_grad():
-        model.cell.W_a.weight.zero_()  # h_a no longer reaches the SA-GRU state
+        model.cell.W_za.zero_()  # h_a no longer reaches the SA-GRU state
+        model.cell.W_ra.zero_()
     F = _frames(model)
     before, rec_before = model.forward_pose(F, HORIZON, return_attention=True)
     with torch.no_grad():
         g = torch.Generator().manual_seed(5)
         sa = model.skeleton_attention
-        sa.U_ef.weight.add_(torch.randn(sa.U_ef.weight.shape, generator=g, dtype=DTYPE))
+        sa.U_ef.add_(torch.randn(sa.U_ef.shape, generator=g, dtype=DTYPE))
         sa.w_e.add_(torch.randn(sa.w_e.shape, generator=g, dtype=DTYPE))
     after, rec_after = model.forward_pose(F, HORIZON, return_attention=True)
     assert (rec_after.alpha_skel - rec_before.alpha_skel).abs().max() > 1e-2
@@ -239,7 +245,7 @@ def test_m_joint_is_the_pose_readout(reading):
     """m^joint = [M_1(:, end); ...; M_K(:, end)] = p_n (Eq. 12, 22; item 9): the gate's
     W_fm sees the read-out W_p h_n + b_p (not the second read-out of "readout_split")."""
     model = _model(_config(hidden_reading=reading))
-    with _Capture(model.gate.W_fm) as m_joint, _Capture(model.readout, output=True) as p:
+    with _Capture(model.gate, arg=1) as m_joint, _Capture(model.readout, output=True) as p:
         model.forward_pose(_frames(model), HORIZON)
     assert len(m_joint.values) == len(p.values) == HORIZON
     for m, pose in zip(m_joint.values, p.values):
@@ -256,8 +262,8 @@ def test_gamma_lies_in_its_range(rho):
     """gamma = exp(-rho (f_h - f_m)^2) with f_h - f_m in (-2, 2): gamma in (exp(-4 rho), 1]."""
     model = _model(_config(rho=rho))
     with torch.no_grad():  # spread the gate so the range is exercised, not just gamma ~ 1
-        model.gate.W_fh.weight.mul_(20.0)
-        model.gate.W_fm.weight.mul_(-20.0)
+        model.gate.W_fh.mul_(20.0)
+        model.gate.W_fm.mul_(-20.0)
     _, record = model.forward_pose(_frames(model, scale=2.0), HORIZON, return_attention=True)
     gamma = record.gamma
     assert (gamma > math.exp(-4 * rho)).all() and (gamma <= 1).all()
@@ -265,14 +271,14 @@ def test_gamma_lies_in_its_range(rho):
     # by hand: W_fh = 3 I, W_fm = -3 I, no biases, h^joint = m^joint = 1
     gate = model.gate
     with torch.no_grad():
-        for lin, s in ((gate.W_fh, 3.0), (gate.W_fm, -3.0)):
-            lin.weight.copy_(s * torch.eye(model.d, dtype=DTYPE))
-            lin.bias.zero_()
+        for W, b, s in ((gate.W_fh, gate.b_h, 3.0), (gate.W_fm, gate.b_m, -3.0)):
+            W.copy_(s * torch.eye(model.d, dtype=DTYPE))
+            b.zero_()
     ones = torch.ones(1, model.d, dtype=DTYPE)
     expected = math.exp(-rho * (2 * math.tanh(3.0)) ** 2)
     torch.testing.assert_close(gate(ones, ones), torch.full_like(ones, expected))
     with torch.no_grad():
-        gate.W_fm.weight.copy_(gate.W_fh.weight)
+        gate.W_fm.copy_(gate.W_fh)
     assert torch.equal(gate(ones, ones), torch.ones_like(ones))  # agreement: gamma = 1
 
 
@@ -293,9 +299,9 @@ def test_literal_hidden_reading_has_pose_sized_state_and_bounded_output():
     large the input, since h, h^joint in (-1, 1) and gamma <= 1."""
     model = _model(_config(hidden_reading="literal", hidden_size=1024))
     assert model.H == model.d == 51
-    assert model.readout is None and model.readout_out is None
+    assert isinstance(model.readout, torch.nn.Identity) and model.readout_out is None
     assert not any("readout" in n for n, _ in model.named_parameters())
-    assert model.cell.W_zh.shape == (51, 51) and model.skeleton_attention.U_eh.weight.shape[1] == 51
+    assert model.cell.W_zh.shape == (51, 51) and model.skeleton_attention.U_eh.shape[1] == 51
     F = _frames(model, scale=50.0)
     x = model.forward_pose(F, HORIZON)[0]
     varying = model.mapping.varying
@@ -336,7 +342,7 @@ def test_every_parameter_receives_a_gradient(switches):
     dead = [n for n, p in model.named_parameters() if p.grad is None or not p.grad.abs().sum() > 0]
     assert dead == []
     if switches.get("spatial_weight_sharing") == "per_joint":  # every joint's own cell
-        assert (model.spatial_gru.W_q.weight.grad.flatten(1).abs().sum(1) > 0).all()
+        assert all(cell.W_zq.grad.abs().sum() > 0 for cell in model.spatial_gru.cells)
 
 
 def test_gradcheck_wrt_input():
@@ -441,15 +447,16 @@ def test_adam_steps_reduce_the_mse(ablation, order):
 
 
 def test_inference_reuses_stacked_weights_only_while_they_are_unchanged():
-    """The no-grad path caches [W_zh; W_rh; U_eh]; an in-place update of either weight
-    (an optimiser step, load_state_dict) must not be served from a stale copy."""
-    model = SCRNN(ModelConfig(hidden_size=8, n_observed=6)).eval()
+    """The fast model's no-grad path caches its stacked weights (e.g. [W_zh; W_rh; U_eh]);
+    an in-place update of one (an optimiser step, load_state_dict) must not be served from
+    a stale copy."""
+    model = FastSCRNN(ModelConfig(hidden_size=8, n_observed=6)).eval()
     x = torch.randn(2, 6, 99, generator=torch.Generator().manual_seed(0))
     with torch.no_grad():
         before = model(x, 3)
-        model.skeleton_attention.U_eh.weight.add_(0.5)
+        model.skeleton_attention.U_eh.add_(0.5)
         after = model(x, 3)
-    fresh = SCRNN(ModelConfig(hidden_size=8, n_observed=6)).eval()
+    fresh = FastSCRNN(ModelConfig(hidden_size=8, n_observed=6)).eval()
     fresh.load_state_dict(model.state_dict())
     with torch.no_grad():
         assert not torch.equal(before, after)

@@ -20,12 +20,20 @@ from data_tools import protocol
 from data_tools.dataset import open_dataset
 from data_tools.h36m import ACTIONS
 from scrnn_lite import __version__
+from scrnn_lite import train as train_module
 from scrnn_lite.checkpoint import BEST, LAST, load_checkpoint
 from scrnn_lite.config import RunConfig, TrainConfig, model_config
 from scrnn_lite.errors import ConfigError, TrainingStopped
 from scrnn_lite.evaluate import evaluate
 from scrnn_lite.registry import build_model
-from scrnn_lite.train import Trainer, learning_rate, train
+from scrnn_lite.train import (
+    Trainer,
+    learning_rate,
+    make_objective,
+    make_optimizer,
+    train,
+    train_step,
+)
 
 # --- tiny runs -----------------------------------------------------------------------
 
@@ -34,7 +42,7 @@ def tiny_run(model: str = "scrnn", model_changes: dict | None = None, **train_ch
     """A run of seconds: 16 hidden units, 10 observed and 4 future frames, 6 steps,
     validation and a checkpoint every 3 steps, every step logged."""
     train_cfg = {
-        "data": "synthetic", "n_observed": 10, "n_future": 4, "batch_size": 4,
+        "data": "synthetic", "n_future": 4, "batch_size": 4,
         "iterations": 6, "validate_every": 3, "checkpoint_every": 3, "log_every": 1,
         "validation_subject": 11, "device": "cpu", **train_changes,
     }  # fmt: skip
@@ -185,26 +193,40 @@ def test_resume_without_a_checkpoint_is_a_config_error(tmp_path, dataset):
         train(tiny_run(), tmp_path, resume=True, progress=False, dataset=dataset)
 
 
-def test_models_and_data_must_agree_on_the_observed_frames(tmp_path, dataset):
+def test_a_config_of_an_earlier_version_reads_without_its_retired_keys():
+    """Earlier configs held ``train.n_observed`` (now the model's alone) and
+    ``model.fast_path`` (the fast model is chosen where the model is built)."""
     run = tiny_run()
-    run = RunConfig(run.model.replace(n_observed=12), run.train)
-    with pytest.raises(ConfigError, match="model.n_observed = 12 but train.n_observed = 10"):
-        train(run, tmp_path, progress=False, dataset=dataset)
+    old = run.to_dict()
+    old["train"]["n_observed"] = run.model.n_observed
+    old["model"]["fast_path"] = False
+    assert RunConfig.from_dict(old) == run
 
 
 # --- NaN guard -----------------------------------------------------------------------
 
 
+def nan_objective_at(call: int, monkeypatch) -> None:
+    """Make the training objective's ``call``-th evaluation (training step ``call``) NaN."""
+    real = train_module.make_objective
+
+    def make(*args, **kwargs):
+        objective, calls = real(*args, **kwargs), []
+
+        def nan_once(pred, future):
+            calls.append(None)
+            loss, terms = objective(pred, future)
+            return (loss * math.nan, terms) if len(calls) == call else (loss, terms)
+
+        return nan_once
+
+    monkeypatch.setattr(train_module, "make_objective", make)
+
+
 def test_a_nan_loss_stops_training_and_keeps_the_last_good_checkpoint(
     three_steps, dataset, tmp_path, monkeypatch
 ):
-    real_loss = Trainer.loss_on
-
-    def nan_at_step_5(self, batch):
-        loss, terms = real_loss(self, batch)
-        return (loss * math.nan, terms) if self.step == 4 else (loss, terms)
-
-    monkeypatch.setattr(Trainer, "loss_on", nan_at_step_5)
+    nan_objective_at(5, monkeypatch)
     with pytest.raises(TrainingStopped) as err:
         train(tiny_run(), tmp_path, progress=False, dataset=dataset)
     msg = str(err.value)
@@ -233,9 +255,7 @@ def test_exploding_weights_stop_at_the_first_non_finite_loss(dataset, tmp_path):
 
 
 def test_a_nan_before_any_checkpoint_says_none_was_written(dataset, tmp_path, monkeypatch):
-    real_loss = Trainer.loss_on
-    monkeypatch.setattr(Trainer, "loss_on",
-                        lambda self, b: (real_loss(self, b)[0] * math.nan, {}))  # fmt: skip
+    nan_objective_at(1, monkeypatch)
     with pytest.raises(TrainingStopped) as err:
         train(tiny_run("resgru"), tmp_path, progress=False, dataset=dataset)
     assert "at step 1" in str(err.value)
@@ -464,3 +484,29 @@ def test_short_training_on_human36m(h36m_dataset, h36m_root, tmp_path):
     assert meta["training_recordings"] == sum(
         h36m_dataset.has(s, a, k) for s in (1, 6, 7, 8, 9) for a in ACTIONS for k in (1, 2)
     )
+
+
+# --- the plain training step ---------------------------------------------------------
+
+
+def test_a_loop_of_train_step_is_what_the_trainer_does(tmp_path, dataset):
+    """The loop a notebook writes in one cell (sample, train_step) gives the Trainer's
+    weights bit for bit: the Trainer adds checkpoints, validation and logging around it."""
+    run = tiny_run(validate_every=100, checkpoint_every=100)
+    trainer = Trainer(run, tmp_path / "t", progress=False, dataset=dataset)
+    model = build_model(run.model, trainer.stats.used_dims)
+    model.load_state_dict(trainer.model.state_dict())
+    optimizer = make_optimizer(model.parameters(), run.train)
+    objective = make_objective(run, model.mapping.loss_columns, trainer.stats)
+    rng = np.random.default_rng([run.train.seed, 0])  # the Trainer's stream
+    T = run.model.n_observed
+    for step in range(run.train.iterations):
+        batch = torch.as_tensor(trainer.data.sample(rng, run.train.batch_size, trainer.length))
+        for group in optimizer.param_groups:
+            group["lr"] = learning_rate(step, run.train)
+        terms = train_step(model, batch[:, :T], batch[:, T:], objective, optimizer,
+                           run.train.grad_clip)  # fmt: skip
+        assert math.isfinite(terms["total"]) and terms["grad_norm"] > 0
+    trainer.run()
+    got, want = model.state_dict(), trainer.model.state_dict()
+    assert all(torch.equal(got[k], want[k]) for k in want)

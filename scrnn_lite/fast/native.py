@@ -4,11 +4,11 @@ Predicting one sequence 1 s ahead takes 25 walks of 33 steps: 825 dependent step
 matrices are small ([3(T+1)] x [3(T+1), 6(T+1)]). In eager PyTorch each step costs
 half a dozen operator calls, and the calls, not the arithmetic, are most of the time.
 ``csrc/walk.c`` runs a whole walk in one call: the same Eq. 17-20 as
-:func:`scrnn_lite.fastpath.flat_walk` (the tests hold the two to 1e-12 in float64), for
+:func:`scrnn_lite.fast.walk.flat_walk` (the tests hold the two to 1e-12 in float64), for
 the "flatten" walk and for the last column of a column-wise reading.
 
 It is built on first use with the system's C compiler (``$CC``, else ``cc``) into the
-user's cache folder (``$SCRNN_CACHE/native``, see :func:`data_tools.h36m.cache_dir`; a
+user's cache folder (``$SCRNN_CACHE/native``, see :func:`data_tools.cache.cache_dir`; a
 temporary folder of the user's when the cache is off or cannot be written) and reused
 after that; building takes well under a second. Without a compiler, or with
 ``SCRNN_NATIVE=off``, everything runs in PyTorch and only prediction is slower:
@@ -35,7 +35,7 @@ from pathlib import Path
 
 import torch
 
-from data_tools.h36m import cache_dir
+from data_tools.cache import cache_dir
 
 SOURCE_DIR = Path(__file__).with_name("csrc")
 SOURCES = ("walk.c", "walk_impl.h")
@@ -180,7 +180,7 @@ def usable(*tensors: torch.Tensor) -> bool:
 
 
 def walk(pre_zr, pre_c, Q0, W_q, W_c, order: torch.Tensor) -> torch.Tensor:
-    """The walk of :func:`~scrnn_lite.fastpath.flat_walk` in C: every state [S, B, n].
+    """The walk of :func:`~scrnn_lite.fast.walk.flat_walk` in C: every state [S, B, n].
 
     Call only where :func:`usable` holds. ``pre_zr`` [B, K, 2n], ``pre_c`` [B, K, n],
     ``Q0`` [B, n], ``W_q`` [n, 2n], ``W_c`` [n, n], ``order`` [S] (joint indices).

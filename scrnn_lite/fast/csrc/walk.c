@@ -1,5 +1,5 @@
-/* The spatial GRU's walk in C, for inference on the CPU (scrnn_lite/native.py builds and
- * loads it). The same Eq. 17-20 as scrnn_lite.fastpath.flat_walk, in float and double. */
+/* The spatial GRU's walk in C, for inference on the CPU (scrnn_lite/fast/native.py builds and
+ * loads it). The same Eq. 17-20 as scrnn_lite.fast.walk.flat_walk, in float and double. */
 #include <math.h>
 #include <stdint.h>
 

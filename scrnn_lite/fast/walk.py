@@ -1,6 +1,5 @@
-"""Fast paths of the recurrences: the same numbers as the plain autograd loops (the oracle
-tests check outputs and gradients), with the work done in a different order. Selected by
-``ModelConfig.fast_path`` (default true); ``fast_path = false`` runs the plain loops.
+"""Fast recurrences: the same numbers as plain autograd loops (the tests check outputs
+and gradients against the reference model), with the work done in a different order.
 
 1. :class:`FlatWalk`: the spatial GRU's walk (Eq. 17-20, "flatten" reading, shared
 weights) with a hand-written backward pass.
@@ -96,7 +95,7 @@ class FlatWalk(torch.autograd.Function):
 def flat_walk(pre_zr, pre_c, Q0, W_q, W_c, order: torch.Tensor) -> torch.Tensor:
     """:class:`FlatWalk` when a backward pass is needed; else the same loop without keeping
     anything for it (inference), in C for a few sequences on the CPU
-    (:mod:`scrnn_lite.native`)."""
+    (:mod:`scrnn_lite.fast.native`)."""
     needs_grad = torch.is_grad_enabled() and any(
         t.requires_grad for t in (pre_zr, pre_c, Q0, W_q, W_c)
     )

@@ -1,11 +1,12 @@
-"""The vectorised SC-RNN against the literal loop-by-loop oracle (Eq. 5-22), in float64.
+"""The fast SC-RNN against the readable reference model (Eq. 5-22), in float64.
 
-For every ablation x joint order, every ``spatial_weights`` reading with and without the
-last-column fast path, and every other switch at a non-default value, the model and
-:func:`scrnn_lite.oracle.oracle_forward` must agree on the predictions, on the attention
-records (alpha^e, alpha_kl, gamma) and on the gradients of a random linear function of the
-predictions w.r.t. every parameter and the input. Every test name contains "oracle"
-(``pytest -k oracle``).
+For every ablation x joint order, every ``spatial_weights`` reading (the fast model runs
+column-wise readings on the last column only), and every other switch at a non-default
+value, :class:`scrnn_lite.fast.FastSCRNN` and :class:`scrnn_lite.scrnn.SCRNN` built from
+one ``state_dict`` must agree on the predictions, on the attention records (alpha^e,
+alpha_kl, gamma) and on the gradients of a random linear function of the predictions
+w.r.t. every parameter and the input. Every test name contains "oracle"
+(``pytest -k oracle``): the reference is the fast model's oracle.
 """
 
 from __future__ import annotations
@@ -15,14 +16,15 @@ import math
 import pytest
 import torch
 
+from scrnn_lite.cells import SPATIAL_PRODUCTS
 from scrnn_lite.config import ABLATIONS, ORDERS, ModelConfig
-from scrnn_lite.oracle import oracle_forward, spatial_product
+from scrnn_lite.fast import FastSCRNN
 from scrnn_lite.scrnn import SCRNN
 
 DTYPE = torch.float64
 B, T, H, HORIZON = 2, 4, 8, 2
 # Both implementations do the same float64 arithmetic in a different order: they agree to
-# rounding (at most 4e-16 on outputs, 6e-15 relative on gradients, seen on these sizes).
+# rounding (at most 1e-15 on outputs, 7e-15 on gradients, seen on these sizes).
 ATOL = RTOL = 1e-12
 
 
@@ -30,7 +32,7 @@ def _config(**switches) -> ModelConfig:
     return ModelConfig(**{"hidden_size": H, "n_observed": T, **switches})
 
 
-def _model(config: ModelConfig, seed: int = 0) -> SCRNN:
+def _model(config: ModelConfig, seed: int = 0, cls=FastSCRNN) -> SCRNN:
     """A float64 model whose every parameter is redrawn from an explicit generator.
 
     Drawing every parameter from one explicit generator (biases included, at a larger
@@ -40,7 +42,7 @@ def _model(config: ModelConfig, seed: int = 0) -> SCRNN:
     """
     with torch.random.fork_rng():
         torch.manual_seed(seed)
-        model = SCRNN(config).double()
+        model = cls(config).double()
     g = torch.Generator().manual_seed(seed + 1)
     with torch.no_grad():
         for p in model.parameters():
@@ -65,9 +67,18 @@ def _grads(loss, model: SCRNN, F: torch.Tensor) -> dict[str, torch.Tensor]:
     return out
 
 
+def _reference(model: FastSCRNN) -> SCRNN:
+    """The reference model with the fast model's weights: one state_dict for both."""
+    reference = SCRNN(model.config).double()
+    reference.load_state_dict(model.state_dict())
+    return reference
+
+
 def _check_against_oracle(config: ModelConfig, teacher: bool = False, seed: int = 0) -> None:
-    """Outputs, attention records and gradients of model and oracle agree."""
+    """Outputs, attention records and gradients of the fast and the reference model agree."""
     model = _model(config, seed)
+    oracle = _reference(model)
+    assert model.state_dict().keys() == oracle.state_dict().keys()
     F, weights, gt = _inputs(model, seed + 7)
     gt = gt if teacher else None
 
@@ -76,16 +87,16 @@ def _check_against_oracle(config: ModelConfig, teacher: bool = False, seed: int 
     g_model = _grads((x_model * weights).sum(), model, F_model)
 
     F_oracle = F.clone().requires_grad_(True)
-    x_oracle, steps = oracle_forward(model, F_oracle, HORIZON, gt)
-    g_oracle = _grads((x_oracle * weights).sum(), model, F_oracle)
+    x_oracle, steps = oracle.forward_pose(F_oracle, HORIZON, gt, return_attention=True)
+    g_oracle = _grads((x_oracle * weights).sum(), oracle, F_oracle)
 
     assert x_model.shape == x_oracle.shape == (B, HORIZON, model.d)
     torch.testing.assert_close(x_model, x_oracle, atol=ATOL, rtol=RTOL)
     for name in ("alpha_skel", "alpha_joint", "gamma"):
-        ours, theirs = getattr(record, name), steps[name]
+        ours, theirs = getattr(record, name), getattr(steps, name)
         assert (ours is None) == (theirs is None), name
         if ours is not None:
-            torch.testing.assert_close(ours, torch.stack(theirs, 1), atol=ATOL, rtol=RTOL)
+            torch.testing.assert_close(ours, theirs, atol=ATOL, rtol=RTOL)
     assert g_model.keys() == g_oracle.keys()
     for name in g_model:
         torch.testing.assert_close(
@@ -112,13 +123,13 @@ def test_oracle_every_ablation_and_order(ablation, reading, order):
 # ------------------------------------------------------------ spatial_weights readings
 
 
-@pytest.mark.parametrize("fast_path", [True, False])
 @pytest.mark.parametrize("spatial_weights", ["flatten", "left3x3", "per_column"])
-def test_oracle_spatial_weights_reading(spatial_weights, fast_path):
-    _check_against_oracle(_config(spatial_weights=spatial_weights, fast_path=fast_path))
+def test_oracle_spatial_weights_reading(spatial_weights):
+    _check_against_oracle(_config(spatial_weights=spatial_weights))
 
 
-# The last-column fast path meets every switch of the spatial GRU that touches columns.
+# The fast model's last-column walk meets every switch of the spatial GRU that touches
+# columns.
 FAST_PATH_SWITCHES = [
     {"spatial_weight_sharing": "per_joint"},
     {"spatial_bias": "vector"},
@@ -137,7 +148,7 @@ FAST_PATH_SWITCHES = [
 )
 @pytest.mark.parametrize("spatial_weights", ["left3x3", "per_column"])
 def test_oracle_column_wise_fast_path(spatial_weights, switches):
-    _check_against_oracle(_config(spatial_weights=spatial_weights, fast_path=True, **switches))
+    _check_against_oracle(_config(spatial_weights=spatial_weights, **switches))
 
 
 # ------------------------------------------------------------ every other switch
@@ -191,21 +202,26 @@ def test_oracle_teacher_forcing(switches):
 
 @pytest.mark.parametrize("switches", [{}, {"root_channels": "zero"}], ids=str)
 def test_oracle_full_frame_forward(switches):
-    """``model(observed [B, T, 99])`` = the oracle on the selected columns, written back
+    """``model(observed [B, T, 99])`` = the reference on the selected columns, written back
     into the last observed frame (``dropped_dims_fill = "last_observed"``)."""
     model = _model(_config(**switches))
+    oracle = _reference(model)
     g = torch.Generator().manual_seed(3)
     observed = torch.randn(B, T, 99, generator=g, dtype=DTYPE)
     columns = model.mapping.columns
     F = observed[..., columns].clone()
     F[..., model.mapping.zero_dims] = 0.0  # root_channels = "zero": joint 1 is zero
-    poses, _ = oracle_forward(model, F, HORIZON)
+    poses, _ = oracle.forward_pose(F, HORIZON)
     expected = observed[:, -1:].repeat(1, HORIZON, 1)
     expected[..., columns] = poses
     torch.testing.assert_close(model(observed, HORIZON), expected, atol=ATOL, rtol=RTOL)
 
 
-# ------------------------------------------------------------ the oracle's own pieces
+# ------------------------------------------------------------ the reference's own pieces
+
+
+def spatial_product(reading, W, X):
+    return SPATIAL_PRODUCTS[reading](W, X)
 
 
 def test_oracle_spatial_product_readings_by_hand():
@@ -233,33 +249,72 @@ def test_oracle_spatial_product_readings_by_hand():
 
 
 def test_oracle_disagrees_with_a_changed_model():
-    """The comparison can fail: the oracle of a model with one changed spatial weight
-    differs from the unchanged model's prediction."""
+    """The comparison can fail: the reference with one changed spatial weight differs from
+    the unchanged fast model's prediction."""
     model = _model(_config())
+    oracle = _reference(model)
     F, _, _ = _inputs(model)
     before = model.forward_pose(F, HORIZON)[0]
     with torch.no_grad():
-        model.spatial_gru.W_q.weight[1, 0, 0] += 0.5  # one entry of W_rq
-    after, _ = oracle_forward(model, F, HORIZON)
+        oracle.spatial_gru.cell.W_rq[0, 0] += 0.5  # one entry of W_rq
+    after, _ = oracle.forward_pose(F, HORIZON)
     assert (before - after).abs().max() > 1e-6
+
+
+def test_oracle_a_checkpoint_of_either_loads_into_the_other():
+    """One state_dict layout: the reference's weights drive the fast model and back, and
+    the paper's names are the parameters' names."""
+    reference = _model(_config(spatial_weight_sharing="per_joint"), cls=SCRNN)
+    fast = FastSCRNN(reference.config).double()
+    fast.load_state_dict(reference.state_dict())
+    F, _, _ = _inputs(fast)
+    torch.testing.assert_close(
+        fast.forward_pose(F, HORIZON)[0],
+        reference.forward_pose(F, HORIZON)[0],
+        atol=ATOL,
+        rtol=RTOL,
+    )
+    names = dict(reference.named_parameters())
+    for name in (
+        "cell.W_zx",
+        "cell.W_rh",
+        "cell.W_za",
+        "cell.b_c",
+        "skeleton_attention.U_eh",
+        "joint_attention.U_cb",
+        "spatial_gru.cells.3.W_zm",
+        "spatial_gru.cells.3.W_ro",
+        "spatial_gru.cells.3.B_c",
+        "gate.W_fh",
+        "gate.b_m",
+        "readout.W_p",
+    ):
+        assert name in names, name
+    assert names["cell.W_zx"].shape == (H, 51) and names["cell.W_zh"].shape == (H, H)
+    assert names["spatial_gru.cells.3.W_zm"].shape == (3 * (T + 1),) * 2
 
 
 # ------------------------------------------------------- inference (no autograd) paths
 
 
 @pytest.mark.parametrize("native", ["on", "off"])
-@pytest.mark.parametrize("fast_path", [True, False])
 @pytest.mark.parametrize("reading", ["flatten", "left3x3", "per_column"])
-def test_oracle_agrees_without_autograd(reading, fast_path, native, monkeypatch):
-    """Under ``torch.no_grad`` the model takes other code paths (the walk keeps nothing for
-    a backward pass, in C where it can (``SCRNN_NATIVE``, :mod:`scrnn_lite.native`); the
-    stacked state weight is cached): same outputs as the oracle, twice in a row (the
-    second call served from the cache)."""
+def test_oracle_agrees_without_autograd(reading, native, monkeypatch):
+    """Under ``torch.no_grad`` the fast model takes other code paths (the walk keeps
+    nothing for a backward pass, in C where it can (``SCRNN_NATIVE``,
+    :mod:`scrnn_lite.fast.native`); the stacked weights are cached): same outputs as the
+    reference, twice in a row (the second call served from the cache), and again after a
+    weight changes (the cache notices)."""
     monkeypatch.setenv("SCRNN_NATIVE", native)
-    model = _model(_config(spatial_weights=reading, fast_path=fast_path))
+    model = _model(_config(spatial_weights=reading))
     F, _, _ = _inputs(model)
     with torch.no_grad():
-        expected, _ = oracle_forward(model, F, HORIZON)
+        expected, _ = _reference(model).forward_pose(F, HORIZON)
         for _ in range(2):
             got, _ = model.forward_pose(F, HORIZON)
             torch.testing.assert_close(got, expected, atol=ATOL, rtol=RTOL)
+        model.cell.W_zh.add_(0.25)
+        expected, _ = _reference(model).forward_pose(F, HORIZON)
+        torch.testing.assert_close(
+            model.forward_pose(F, HORIZON)[0], expected, atol=ATOL, rtol=RTOL
+        )

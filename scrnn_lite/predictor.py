@@ -1,0 +1,117 @@
+"""The one predictor interface that SC-RNN and every baseline implement.
+
+A predictor is built as ``Model(config, used_dims)`` and called as
+``model(observed, horizon, teacher=None, return_attention=False)``: normalised frames
+[B, T, 99] in, normalised frames [B, horizon, 99] out. Inside, a model works on the ``d``
+dims of its joint set (``mapping.select``, reading notes item 1) and the other dims are
+filled on the way out (``mapping.expand``). A model implements only
+:meth:`Predictor.forward_pose`, the model in its own dims.
+
+``teacher`` [B, horizon, 99] (training only): under ``decoder_feed = "ground_truth"`` the
+ground-truth future frames replace the fed-back predictions, ``x~_{n-1} := x^_{n-1}`` for
+``n >= 2``; under ``"prediction"`` it is ignored.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from torch import nn
+
+from .config import ModelConfig
+from .errors import ConfigError
+from .mapping import PoseMapping
+
+
+@dataclass
+class AttentionRecord:
+    """What one forward pass attended to, per decoding step (for inspection and plots).
+
+    ``alpha_skel`` [B, T', T] (``None`` without skeleton attention), ``alpha_joint``
+    [B, T', K, K] (``None`` without joint attention), ``gamma`` [B, T', d] (SC-RNN only).
+    """
+
+    alpha_skel: torch.Tensor | None = None
+    alpha_joint: torch.Tensor | None = None
+    gamma: torch.Tensor | None = None
+    steps: dict[str, list[torch.Tensor]] = field(default_factory=dict, repr=False)
+
+    def add(self, name: str, value: torch.Tensor | None) -> None:
+        if value is not None:
+            self.steps.setdefault(name, []).append(value.detach())
+
+    def finish(self) -> AttentionRecord:
+        for name, values in self.steps.items():
+            setattr(self, name, torch.stack(values, dim=1))
+        self.steps = {}
+        return self
+
+
+class Predictor(nn.Module):
+    """The predictor interface: 99-d frames in and out, the model's own dims inside."""
+
+    name = ""  # the config's model name this class implements
+    min_observed = 2  # the encoder reads x_1 .. x_{T-1}: at least one frame
+
+    def __init__(self, config: ModelConfig, used_dims: np.ndarray | None = None):
+        super().__init__()
+        if config.model != self.name:
+            raise ConfigError(
+                f"{type(self).__name__} implements model {self.name!r}, "
+                f"but the config's model is {config.model!r}"
+            )
+        self.config = config
+        self.mapping = PoseMapping(config, used_dims)
+        self.d = self.mapping.dim
+
+    def forward(
+        self,
+        observed: torch.Tensor,  # [B, T, 99] normalised
+        horizon: int,
+        teacher: torch.Tensor | None = None,  # [B, horizon, 99] ground-truth future
+        return_attention: bool = False,
+    ):
+        """Normalised frames [B, T, 99] -> predictions [B, horizon, 99].
+
+        With ``return_attention`` also returns the :class:`AttentionRecord` (``None`` for
+        the models that do not attend).
+        """
+        self.check_inputs(observed, horizon, teacher)
+        F = self.mapping.select(observed)  # [B, T, d]: row j is the paper's F(:, j)
+        feed_truth = teacher is not None and self.config.decoder_feed == "ground_truth"
+        teacher_pose = self.mapping.select(teacher) if feed_truth else None  # [B, horizon, d]
+        poses, record = self.forward_pose(F, horizon, teacher_pose, return_attention)
+        out = self.mapping.expand(poses, observed)  # [B, horizon, 99]
+        return (out, record) if return_attention else out
+
+    def forward_pose(self, F, horizon, teacher=None, return_attention=False):
+        """The model in its own dims: [B, T, d] -> ([B, horizon, d], record or None)."""
+        raise NotImplementedError
+
+    def check_inputs(self, observed, horizon, teacher=None) -> None:
+        """Shapes a user can get wrong, named in the message."""
+        if observed.dim() != 3:
+            raise ConfigError(f"observed must be [B, T, 99], got shape {tuple(observed.shape)}")
+        if observed.shape[1] < self.min_observed:
+            raise ConfigError(
+                f"{type(self).__name__} needs at least {self.min_observed} observed frames, "
+                f"got {observed.shape[1]}"
+            )
+        if horizon < 1:
+            raise ConfigError(f"horizon must be >= 1, got {horizon}")
+        if teacher is not None and teacher.shape[1] < horizon - 1:
+            raise ConfigError(
+                f"teacher has {teacher.shape[1]} frames; horizon {horizon} needs at least "
+                f"{horizon - 1}"
+            )
+
+
+def next_input(x_n: torch.Tensor, teacher: torch.Tensor | None, n: int) -> torch.Tensor:
+    """``x~_n``, the input of decoding step n + 1: the prediction, or the teacher's frame
+    ``x^_n`` (0-based ``teacher[:, n]``) when teacher forcing; the last step's input is
+    never used, so a teacher of ``horizon - 1`` frames is enough."""
+    if teacher is None or n >= teacher.shape[1]:
+        return x_n
+    return teacher[:, n]
