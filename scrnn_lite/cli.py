@@ -6,6 +6,7 @@
     scrnn predict / animate --model ... --data ... --subject ... --action ...
     scrnn data check ROOT | scrnn data synth ROOT
     scrnn bench [--json OUT]
+    scrnn doctor [--json]                         will the notebooks run here?
 
 Errors a user can cause print one line (no traceback) and exit with status 2.
 """
@@ -303,6 +304,12 @@ def cmd_bench(args) -> int:
     return 0
 
 
+def cmd_doctor(args) -> int:
+    from .doctor import run_doctor
+
+    return run_doctor(as_json=args.json)
+
+
 # --- the parser ----------------------------------------------------------------------
 
 
@@ -420,6 +427,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     b.add_argument("--repeats", type=int, default=5)
     b.set_defaults(func=cmd_bench)
+
+    dr = sub.add_parser("doctor", help="check that the notebooks will run here; say what to fix")
+    dr.add_argument("--json", action="store_true", help="print the results as one JSON object")
+    dr.set_defaults(func=cmd_doctor)
     return p
 
 
