@@ -560,8 +560,12 @@ def describe_data(variable: str) -> tuple[Status, str, str]:
 
 
 def check_data() -> Check:
+    env = os.environ.get
     notebooks = describe_data("SCRNN_DATA")
-    tests = describe_data("H36M_ROOT")
+    if env("H36M_ROOT") and env("H36M_ROOT") == env("SCRNN_DATA"):
+        tests = ("ok", "H36M_ROOT names the same folder", "")
+    else:
+        tests = describe_data("H36M_ROOT")
     # H36M_ROOT only serves the tests: a problem there is never fatal for the notebooks
     if notebooks[0] == "fail":
         status: Status = "fail"
@@ -570,7 +574,7 @@ def check_data() -> Check:
     else:
         status = "ok"
     summary = f"notebooks: {notebooks[1]}; tests: {tests[1]}"
-    if "SCRNN_DATA" not in os.environ:
+    if not env("SCRNN_DATA"):
         summary += " (the notebooks run on synthetic motion; SCRNN_DATA=ROOT for Human3.6M)"
     fix = " ".join(part for part in (notebooks[2], tests[2]) if part)
     return Check(
@@ -578,10 +582,7 @@ def check_data() -> Check:
         status,
         summary,
         fix,
-        details={
-            "SCRNN_DATA": os.environ.get("SCRNN_DATA"),
-            "H36M_ROOT": os.environ.get("H36M_ROOT"),
-        },
+        details={"SCRNN_DATA": env("SCRNN_DATA"), "H36M_ROOT": env("H36M_ROOT")},
     )
 
 

@@ -449,3 +449,12 @@ def test_real_data_is_found(monkeypatch, h36m_root):
     c = doctor.check_data()
     assert c.status in ("ok", "warn")  # warn where the folder lacks S5
     assert f"SCRNN_DATA={h36m_root}: Human3.6M found, recordings of S1 (" in c.summary
+
+
+def test_one_folder_for_notebooks_and_tests_is_described_once(monkeypatch, tmp_path):
+    root = write_dataset(tmp_path / "h3.6m", subjects=(1,), actions=("walking",), n_frames=40)
+    monkeypatch.setenv("SCRNN_DATA", str(root))
+    monkeypatch.setenv("H36M_ROOT", str(root))
+    c = doctor.check_data()
+    assert c.summary.endswith("; tests: H36M_ROOT names the same folder")
+    assert c.fix.count("Evaluation scores S5") == 1
