@@ -12,8 +12,9 @@ What each test proves:
   configuration switched off, and works there (``scrnn doctor`` passes, the package data
   is in place). The folder holds only the kit's wheel, so this test lends the fresh
   environment this one's installed dependencies (a ``.pth`` file to a view of this
-  environment's site-packages without the kit): it proves that the kit's wheel and its
-  metadata install and resolve without network, not that the downloaded dependencies do.
+  environment's site-packages without the kit): it proves that the kit's wheel (with
+  every file of its source packages, package data included) and its metadata install and
+  resolve without network, not that the downloaded dependencies do.
   Where ``unshare -n`` works (root on Linux) the install runs with no network at all;
 - (slow, opt-in) the whole folder: with ``SCRNN_WHEELHOUSE=WHEELS`` (a folder made by
   ``wheelhouse.py build``) the kit and all its dependencies install into a bare fresh
@@ -195,6 +196,14 @@ def copy_source(dest: Path) -> Path:
     return dest
 
 
+def package_files(folder: Path) -> list[str]:
+    return sorted(
+        str(p.relative_to(folder))
+        for p in folder.rglob("*")
+        if p.is_file() and "__pycache__" not in p.parts
+    )
+
+
 def run_checked(cmd: list[str], env: dict[str, str], cwd: Path) -> str:
     done = subprocess.run(cmd, env=env, cwd=cwd, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, f"{cmd} failed:\n{done.stdout}\n{done.stderr}"
@@ -241,8 +250,8 @@ def test_the_kits_wheel_installs_without_network_into_a_fresh_venv(tmp_path):
     ).strip()
     package = Path(where).parent
     assert package.parent == Path(site)  # the installed copy, not the checkout
-    for data in ("csrc/walk.c", "csrc/walk_impl.h", "paper_tables.json"):
-        assert (package / data).is_file(), data
+    for name in ("scrnn_lite", "data_tools"):  # every source file, package data included
+        assert package_files(Path(site) / name) == package_files(tmp_path / "src" / name), name
     # the dependencies' Jupyter files (kernelspec, widget front-end) live in this env's share/
     jupyter = Path(sys.prefix) / "share" / "jupyter"
     report = doctor_report(python, {**env, "JUPYTER_PATH": str(jupyter)}, tmp_path)
