@@ -533,9 +533,16 @@ def describe_data(variable: str) -> tuple[Status, str, str]:
             ),
         )
     data = H36MDataset(value)
-    counts = {
-        s: sum(data.has(s, a, k) for a in data.actions(s) for k in SUBS) for s in data.subjects
-    }
+    try:
+        counts = {
+            s: sum(data.has(s, a, k) for a in data.actions(s) for k in SUBS) for s in data.subjects
+        }
+    except OSError as err:  # e.g. a folder of another user's
+        return (
+            "fail",
+            f"{variable}={value}: cannot be read ({err})",
+            (f"Make the folder readable, point {variable} at a copy you can read, {unset}."),
+        )
     counts = {s: n for s, n in counts.items() if n}
     if not counts:
         return (
@@ -642,7 +649,13 @@ def report_dict(checks: list[Check]) -> dict[str, Any]:
 
 def format_check(check: Check) -> str:
     mark = {"ok": "ok", "warn": "warn", "fail": "FAIL", "skip": "skip"}[check.status]
-    lines = [f"  {mark:<5} {check.name:<9} {check.summary}"]
+    lines = textwrap.wrap(
+        f"  {mark:<5} {check.name:<9} {check.summary}",
+        width=100,
+        subsequent_indent=" " * 18,
+        break_on_hyphens=False,
+        break_long_words=False,
+    )
     if check.fix and check.status != "ok":
         lines += textwrap.wrap(
             f"fix: {check.fix}",

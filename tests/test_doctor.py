@@ -458,3 +458,30 @@ def test_one_folder_for_notebooks_and_tests_is_described_once(monkeypatch, tmp_p
     c = doctor.check_data()
     assert c.summary.endswith("; tests: H36M_ROOT names the same folder")
     assert c.fix.count("Evaluation scores S5") == 1
+
+
+def test_data_folder_that_cannot_be_read_fails(monkeypatch, tmp_path):
+    """A folder of another user's (simulated: the tests may run as root, who reads all)."""
+    from data_tools.h36m import H36MDataset
+
+    root = write_dataset(tmp_path / "h3.6m", subjects=(1,), actions=("walking",), n_frames=40)
+
+    def denied(self, subject=None):
+        raise PermissionError(13, "Permission denied", str(root / "S1"))
+
+    monkeypatch.setattr(H36MDataset, "actions", denied)
+    monkeypatch.setenv("SCRNN_DATA", str(root))
+    c = doctor.check_data()
+    assert c.status == "fail"
+    assert c.summary.startswith(
+        f"notebooks: SCRNN_DATA={root}: cannot be read ([Errno 13] Permission denied: "
+    )
+    assert c.fix.startswith("Make the folder readable")
+
+
+def test_long_lines_are_wrapped_for_a_terminal():
+    check = doctor.Check("data", "fail", "word " * 40, "fix " * 40)
+    lines = doctor.format_check(check).splitlines()
+    assert len(lines) > 2 and all(len(line) <= 100 for line in lines)
+    assert lines[0].startswith("  FAIL  data      word")
+    assert all(line.startswith(" " * 18) for line in lines[1:])
