@@ -287,7 +287,7 @@ def check_model() -> Check:
 
 
 def check_compiler() -> Check:
-    from scrnn_lite import native
+    from scrnn_lite.fast import native
 
     status = native.status()
     if status.startswith("on"):
@@ -493,7 +493,7 @@ def _writable(folder: Path) -> bool:
 
 
 def check_cache() -> Check:
-    from data_tools.h36m import cache_dir
+    from data_tools.cache import cache_dir
 
     folder = cache_dir()
     if folder is None:
