@@ -141,12 +141,13 @@ class LoadedRun:
         return ModelPredictor(self.model.to(device), self.stats, device, name=self.name)
 
 
-def load_run(path: str | Path, device="cpu") -> LoadedRun:
-    """Rebuild a model from a run folder (best checkpoint, else last) or a checkpoint file."""
+def load_run(path: str | Path, device="cpu", fast: bool = True) -> LoadedRun:
+    """Rebuild a model from a run folder (best checkpoint, else last) or a checkpoint file;
+    ``fast=False`` loads the weights into the readable reference model (same layout)."""
     ckpt = load_checkpoint(path, map_location=device)
     run_config = RunConfig.from_dict(ckpt["config"], where=ckpt["path"])
     stats = NormStats.from_dict(ckpt["stats"])
-    model = build_model(run_config.model, stats.used_dims)
+    model = build_model(run_config.model, stats.used_dims, fast=fast)
     load_model_state(model, ckpt)
     model.to(device).eval()
     return LoadedRun(model, stats, run_config, ckpt)

@@ -167,6 +167,17 @@ def test_load_run_restores_the_trained_predictions(dataset, windows, tmp_path):
     # and a freshly initialised model predicts something else
     other = ModelPredictor(build_model(run.model, trainer.stats.used_dims), trainer.stats)
     assert not np.allclose(other(obs, 6), want)
+    # the checkpoint trained by the fast model evaluates the same in the reference model
+    reference = load_run(tmp_path, fast=False)
+    assert type(reference.model).__name__ == "SCRNN" and type(loaded.model).__name__ == "FastSCRNN"
+    fast_table = evaluate(loaded.predictor(), dataset, subject=5, horizons_ms=(80, 160))
+    ref_table = evaluate(reference.predictor(), dataset, subject=5, horizons_ms=(80, 160))
+    for metric in ("euler", "mpjpe_mm"):
+        fast_rows, ref_rows = fast_table[metric].actions, ref_table[metric].actions
+        assert fast_rows.keys() == ref_rows.keys() and fast_rows
+        for action, row in fast_rows.items():
+            for ms, error in row.items():
+                assert abs(error - ref_rows[action][ms]) <= 1e-5 * max(1.0, error), (action, ms)
 
 
 def test_load_run_of_a_missing_path_is_a_config_error(tmp_path):
