@@ -153,11 +153,21 @@ def joint_columns(joints_32: tuple[int, ...]) -> np.ndarray:
     return np.array([3 + 3 * j + c for j in joints_32 for c in range(3)], dtype=np.int64)
 
 
-def is_bone_walk(order: tuple[int, ...], parents: tuple[int, ...]) -> bool:
-    """True when every consecutive pair of ``order`` (0-based) is a bone of the tree."""
+def non_bone_steps(order: tuple[int, ...], parents: tuple[int, ...]) -> list[int]:
+    """The steps of a walk that do not follow a bone: every ``s`` (0-based) for which
+    ``order[s] -> order[s + 1]`` is not an edge of the tree ``parents`` (-1 = root).
+
+    Staying on a joint is not a bone. On the traveling order as printed (Fig. 4a) this
+    finds the misprint, steps 21 and 22: 15 -> 15 and 15 -> 17 in paper numbering.
+    """
     edges = {(c, p) for c, p in enumerate(parents) if p >= 0}
     edges |= {(p, c) for c, p in edges}
-    return all((a, b) in edges for a, b in zip(order[:-1], order[1:]))
+    return [s for s, step in enumerate(zip(order[:-1], order[1:])) if step not in edges]
+
+
+def is_bone_walk(order: tuple[int, ...], parents: tuple[int, ...]) -> bool:
+    """True when every consecutive pair of ``order`` (0-based) is a bone of the tree."""
+    return not non_bone_steps(order, parents)
 
 
 def joint_order(name: str = "traveling", n_joints: int = 17) -> tuple[int, ...]:

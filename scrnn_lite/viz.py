@@ -634,3 +634,267 @@ def plot_error_curves(results: Mapping, ax=None, horizons_ms=None):
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     return ax
+
+
+# --- lesson pictures: joint orders, matrices, protocol windows -----------------------
+
+# A pose for diagrams: upright, arms out sideways, legs a little apart. The clavicles turn
+# down past the horizontal and the upper arms back up, so that the shoulders sit below
+# the neck and the numbers do not crowd. Front view: the body's left (+x) is on the
+# viewer's right, y is up.
+_DIAGRAM_JOINT_ROTATIONS = {16: (0.0, 0.0, 2.2), 24: (0.0, 0.0, -2.2),
+                            17: (0.0, 0.0, -0.6), 25: (0.0, 0.0, 0.6),
+                            1: (0.0, 0.0, 0.12), 6: (0.0, 0.0, -0.12)}  # fmt: skip
+STEP_CMAP = "viridis"  # walk steps, first to last
+NON_BONE_COLOR = "#d62728"  # a step of a walk that is not a bone
+
+
+def diagram_positions() -> np.ndarray:
+    """Front-view positions (x, y) in mm of the paper's 17 joints, for diagrams: [17, 2].
+
+    The joints of a spread pose through forward kinematics (arms out sideways and a
+    little down, legs a little apart), seen from the front: x is the body's left (the
+    viewer's right), y is up. One change for legibility: the Spine (paper joint 8) sits
+    0.1 mm above the Hips in the skeleton, so a diagram draws it halfway between the
+    Hips and the thorax.
+    """
+    frame = np.zeros(FRAME_DIM)
+    for j, r in _DIAGRAM_JOINT_ROTATIONS.items():
+        frame[3 + 3 * j : 6 + 3 * j] = r
+    layout = joint_layout("paper17")
+    xy = forward_kinematics(frame)[list(layout.joints_32), :2]  # [17, 2]
+    xy[7] = (xy[0] + xy[8]) / 2  # Spine between Hips (1) and Spine1 (9)
+    return xy
+
+
+def plot_joint_order(order: Sequence[int], ax=None, *, title: str | None = None):
+    """A joint order of Fig. 4 drawn on the paper's 17 joints (front view).
+
+    ``order``: 0-based paper joints, as :func:`data_tools.skeleton.joint_order` returns.
+    How to read it: grey lines are the bones of the 17-joint tree, numbers the paper's
+    joints (1-based, as in Fig. 4). Each step of the walk is a curved arrow coloured from
+    dark (first step) to yellow (last); an arrow out along a bone and the one back curve
+    to opposite sides, so both show. A step that is not a bone is red and dashed; a step
+    that stays on a joint is a red ring around it. Returns the axes; its patches are the
+    arrows in walk order (rings excluded).
+    """
+    from matplotlib import colormaps
+    from matplotlib.patches import FancyArrowPatch
+
+    from data_tools.skeleton import non_bone_steps
+
+    layout = joint_layout("paper17")
+    order = [int(k) for k in order]
+    if not order or min(order) < 0 or max(order) >= layout.n_joints:
+        raise DataError(f"order: expected 0-based joints 0..16 of the paper's 17, got {order}")
+    xy = diagram_positions()
+    ax = ax if ax is not None else _new_axes((3.4, 4.0))
+    for k, p in enumerate(layout.parents):
+        if p >= 0:
+            ax.plot(*xy[[p, k]].T, color="0.8", lw=5, solid_capstyle="round", zorder=1)
+    bad = set(non_bone_steps(tuple(order), layout.parents))
+    cmap = colormaps[STEP_CMAP]
+    n_steps = max(len(order) - 1, 1)
+    for s, (a, b) in enumerate(zip(order[:-1], order[1:])):
+        if a == b:
+            ax.plot(*xy[a], "o", ms=18, mfc="none", mec=NON_BONE_COLOR, mew=2, zorder=4)
+            continue
+        ax.add_patch(
+            FancyArrowPatch(
+                xy[a], xy[b], arrowstyle="-|>", mutation_scale=10, shrinkA=7, shrinkB=7,
+                connectionstyle="arc3,rad=0.25", lw=1.6, zorder=3,
+                color=NON_BONE_COLOR if s in bad else cmap(s / n_steps),
+                linestyle="--" if s in bad else "-",
+            )
+        )  # fmt: skip
+    ax.scatter(*xy.T, s=110, color="white", edgecolor="0.3", zorder=5)
+    for k, (x, y) in enumerate(xy):
+        ax.text(x, y, str(k + 1), ha="center", va="center", fontsize=7, zorder=6)
+    ax.set_aspect("equal")
+    ax.set_axis_off()
+    ax.set_title(title if title is not None else f"{len(order)} joints visited", fontsize=10)
+    return ax
+
+
+def plot_matrix(
+    matrix,
+    ax=None,
+    *,
+    title: str = "",
+    xlabel: str = "",
+    ylabel: str = "",
+    cmap: str = "viridis",
+    vmin: float | None = None,
+    vmax: float | None = None,
+    colorbar: bool = True,
+):
+    """A matrix as a heatmap with 1-based indices (the paper's), e.g. a gram matrix.
+
+    Row i is drawn at height i from the top, column j at j from the left, both counted
+    from 1 as in the equations. ``vmin`` / ``vmax`` fix the colour scale, so that two
+    matrices drawn with the same values are comparable at a glance. Returns the axes;
+    ``ax.images[0]`` holds the matrix as given.
+    """
+    m = _matrix(matrix, "matrix")
+    ax = ax if ax is not None else _new_axes((3.6, 3.0))
+    rows, cols = m.shape
+    im = ax.imshow(
+        m, cmap=cmap, vmin=vmin, vmax=vmax, interpolation="nearest", aspect="auto",
+        extent=(0.5, cols + 0.5, rows + 0.5, 0.5),
+    )  # fmt: skip
+    from matplotlib.ticker import MaxNLocator
+
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))  # indices, never 2.5
+    ax.yaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title, fontsize=10)
+    if colorbar:
+        ax.figure.colorbar(im, ax=ax)
+    return ax
+
+
+def plot_protocol_windows(starts: Sequence[tuple[int, int]], lengths: tuple[int, int], ax=None):
+    """The protocol's seeded windows on the two sub-sequences of one action.
+
+    ``starts``: ``(sub, first observed frame)`` in draw order, as
+    :func:`data_tools.protocol.window_starts` returns; ``lengths``: the 25 Hz lengths of
+    sub-sequences 1 and 2. How to read it: one row per sub-sequence (grey: the whole
+    recording); each window is a blue bar (its 50 observed frames) followed by a red one
+    (its 100 future frames), labelled with the window's number k = 0, 1, ... Windows of
+    one sub-sequence may overlap; they are stacked in lanes so that all show. Returns the
+    axes; ``ax.patches`` are the grey bars, then one blue and one red bar per window.
+    """
+    from matplotlib.patches import Rectangle
+
+    from data_tools.protocol import N_FUTURE, N_OBSERVED
+
+    ax = ax if ax is not None else _new_axes((7.0, 2.4))
+    lane_h = 0.8 / max(1, max(sum(1 for s, _ in starts if s == sub) for sub in (1, 2)))
+    for sub in (1, 2):
+        ax.add_patch(Rectangle((0, sub - 0.45), lengths[sub - 1], 0.9, color="0.92"))
+    lanes = {1: 0, 2: 0}
+    for k, (sub, s) in enumerate(starts):
+        y = sub - 0.4 + lanes[sub] * lane_h
+        lanes[sub] += 1
+        ax.add_patch(Rectangle((s, y), N_OBSERVED, lane_h * 0.85, color=OBSERVED_COLOR))
+        ax.add_patch(Rectangle((s + N_OBSERVED, y), N_FUTURE, lane_h * 0.85,
+                               color=PREDICTED_COLOR, alpha=0.6))  # fmt: skip
+        ax.text(s - 2, y + lane_h * 0.42, str(k), ha="right", va="center", fontsize=7)
+    ax.set_xlim(0, max(lengths))
+    ax.set_ylim(0.4, 2.6)
+    ax.set_yticks([1, 2], ["sub 1", "sub 2"])
+    ax.invert_yaxis()
+    ax.set_xlabel("frame (25 Hz)")
+    ax.set_title("protocol windows: 50 observed (blue) + 100 future (red) frames", fontsize=10)
+    return ax
+
+
+# --- players: a plain call that prints, and the same picture behind widgets ----------
+
+
+def _figure(figsize):
+    return _plt().figure(figsize=figsize)
+
+
+def show_frame(frames99, frame: int = 0, *, fps: float = 1000.0 / FRAME_MS):
+    """Draw frame ``frame`` of ``frames99`` [T, 99] as a skeleton and print where the
+    hands and feet are.
+
+    The printed line gives the frame, its time (``fps``, 25 Hz for the data) and the
+    positions in mm (H3.6M axes: x left, y up, z forward; hips at the origin) of the
+    wrists and ankles, rounded to whole mm. It is what :func:`skeleton_player` shows
+    for each position of its slider. Returns the Figure.
+    """
+    frames = _frames(frames99, "frames99", 2)
+    if not 0 <= frame < len(frames):
+        raise DataError(f"frame: expected 0..{len(frames) - 1}, got {frame}")
+    pos = forward_kinematics(frames[frame])  # [32, 3]
+    fig = _figure((3.4, 3.4))
+    ax = fig.add_subplot(projection="3d")
+    plot_pose(ax, frames[frame], axis_labels=False)
+    ax.set_title(f"frame {frame}, {frame / fps:.2f} s", fontsize=10)
+    parts = []
+    for name in ("LeftHand", "RightHand", "LeftFoot", "RightFoot"):
+        x, y, z = np.round(pos[JOINT_NAMES_32.index(name)]).astype(int)
+        parts.append(f"{name} ({x}, {y}, {z})")
+    print(f"frame {frame} of 0..{len(frames) - 1} ({frame / fps:.2f} s), mm: " + ", ".join(parts))
+    return fig
+
+
+def _interactive(render, controls: dict, header: list | None = None):
+    """``render(**values)`` redrawn below ``controls`` whenever one of them moves."""
+    import ipywidgets as widgets
+
+    out = widgets.interactive_output(render, controls)
+    return widgets.VBox([widgets.HBox(header or list(controls.values())), out])
+
+
+def skeleton_player(frames99, *, fps: float = 1000.0 / FRAME_MS):
+    """A frame slider (with a play button) over ``frames99`` [T, 99]: each position draws
+    :func:`show_frame`. Needs a running notebook kernel to move; returns the widget."""
+    import ipywidgets as widgets
+
+    frames = _frames(frames99, "frames99", 2)
+    slider = widgets.IntSlider(value=0, min=0, max=len(frames) - 1, description="frame")
+    play = widgets.Play(value=0, min=0, max=len(frames) - 1, interval=int(1000 / fps))
+    widgets.jslink((play, "value"), (slider, "value"))
+
+    def render(frame: int) -> None:
+        show_frame(frames, frame, fps=fps)
+
+    return _interactive(render, {"frame": slider}, header=[play, slider])
+
+
+def _one_sequence(frames) -> np.ndarray:
+    a = np.asarray(frames, dtype=np.float64)
+    if a.ndim != 2 or a.shape[0] < 1:
+        raise DataError(f"frames: expected one sequence of frames [T', D], got shape {a.shape}")
+    return a
+
+
+def show_rbf(frames, tau: float = 2.0, step: int | None = None):
+    """The RBF weights of Eq. 26 and the weighted gram matrix of Eq. 24 for ``frames``.
+
+    ``frames`` [T', D] is one ground-truth future; ``step`` is t' (1-based, default the
+    last). Left: ``I_ij = exp(-||x_i - x_j||^2 / tau^2)``, T' x T'. Right:
+    ``G(x_{t'})_ij = I_{i,t'} I_{j,t'} <x_i, x_j>``, t' x t'. Prints the weights
+    ``I_{i,t'}`` of the frames i = 1..t' (two decimals): a small ``tau`` keeps only the
+    frames next to t', a large one weighs them all alike. Returns the Figure.
+    """
+    import torch
+
+    from .losses import rbf_weights, weighted_gram_matrices
+
+    x = torch.as_tensor(_one_sequence(frames))[None]  # [1, T', D]
+    horizon = x.shape[1]
+    step = horizon if step is None else int(step)
+    if not 1 <= step <= horizon:
+        raise DataError(f"step: expected t' in 1..{horizon}, got {step}")
+    I = rbf_weights(x, tau)  # [1, T', T']
+    G = weighted_gram_matrices(x, I)[0, step - 1, :step, :step]  # [t', t']
+    fig = _figure((7.2, 3.0))
+    left, right = fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)
+    plot_matrix(I[0].numpy(), left, title=f"RBF weights I (Eq. 26), tau = {tau:g}",
+                xlabel="frame j", ylabel="frame i", vmin=0.0, vmax=1.0)  # fmt: skip
+    plot_matrix(G.numpy(), right, title=f"G(x_{step}) (Eq. 24)", xlabel="frame j",
+                ylabel="frame i", cmap="magma")  # fmt: skip
+    fig.tight_layout()
+    weights = " ".join(f"{w:.2f}" for w in I[0, :step, step - 1].tolist())
+    print(f"tau = {tau:g}, t' = {step}: I[i, {step}] for i = 1..{step}: {weights}")
+    return fig
+
+
+def rbf_explorer(frames):
+    """Sliders for ``tau`` and ``t'`` over :func:`show_rbf` of ``frames`` [T', D].
+    Needs a running notebook kernel to move; returns the widget."""
+    import ipywidgets as widgets
+
+    x = _one_sequence(frames)
+    tau = widgets.FloatLogSlider(value=2.0, base=2, min=-2, max=3, step=0.25, description="tau")
+    step = widgets.IntSlider(value=len(x), min=1, max=len(x), description="t'")
+
+    def render(tau: float, step: int) -> None:
+        show_rbf(x, tau, step)
+
+    return _interactive(render, {"tau": tau, "step": step})

@@ -22,6 +22,7 @@ from data_tools.skeleton import (
     joint_indices_32,
     joint_layout,
     joint_order,
+    non_bone_steps,
     paper17_table,
     reduced_parents,
 )
@@ -234,6 +235,19 @@ def test_is_bone_walk_rejects_a_jump_and_accepts_a_single_bone():
     assert is_bone_walk((1, 0), parents)
     assert not is_bone_walk((0, 2), parents)  # hip to knee skips the thigh
     assert not is_bone_walk((3, 3), parents)  # staying is not a bone
+
+
+def test_non_bone_steps_finds_the_misprint_and_nothing_in_the_tours():
+    parents = paper17_parents()
+    printed = joint_order("traveling-as-printed")
+    steps = non_bone_steps(printed, parents)
+    assert steps == [21, 22]
+    assert [(printed[s] + 1, printed[s + 1] + 1) for s in steps] == [(15, 15), (15, 17)]
+    assert non_bone_steps(joint_order("traveling"), parents) == []
+    assert non_bone_steps(joint_order("surrounding"), parents) == []
+    # the ID order jumps between limbs: 4 -> 5, 7 -> 8, 11 -> 12, 14 -> 15 (1-based)
+    assert non_bone_steps(joint_order("id"), parents) == [3, 6, 10, 13]
+    assert non_bone_steps((0,), parents) == []
 
 
 def test_id_order():

@@ -1,0 +1,645 @@
+"""What the notebooks need besides the library itself: one setup call, the data switch, and
+the exercises' self-checks.
+
+- :func:`setup` goes at the top of every notebook: seeds, one torch thread, print
+  precision and matplotlib defaults, so that a fresh run prints what the stored notebook
+  shows.
+- :func:`lesson_data` is the data switch: tiny synthetic motion by default; with the
+  environment variable ``SCRNN_DATA=/path/to/h3.6m/dataset`` the same notebook runs on
+  Human3.6M at larger settings.
+- ``check_*`` run a student's function on seeded inputs, compare it with the library and
+  print one line: what is right, or the first thing that is wrong, in words (a shape, a
+  dtype, a row that does not sum to 1, the first entry that differs and by how much).
+  A function that still raises ``NotImplementedError`` (the stub of a student copy) is
+  reported as "not written yet"; nothing is raised, so the rest of the notebook runs.
+
+Exercises by notebook: 01 :func:`check_rodrigues`, :func:`check_non_bone_steps`,
+:func:`check_window_starts`; 04 :func:`check_rbf_weights`, :func:`check_weighted_gram`,
+:func:`check_plane_rotation`.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import random
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+
+from data_tools.dataset import synthetic_dataset
+from data_tools.errors import DataError
+from data_tools.h36m import H36MDataset, RecordingSet
+
+DATA_ENV = "SCRNN_DATA"
+PASS_MARK = "\u2713"  # check mark
+FAIL_MARK = "\u2717"  # ballot x
+
+# --- setup -----------------------------------------------------------------------------
+
+
+def _kernel_shell():
+    """The IPython shell when running inside a notebook kernel, else None."""
+    try:
+        from IPython import get_ipython
+    except ImportError:  # pragma: no cover - IPython comes with jupyterlab
+        return None
+    shell = get_ipython()
+    return shell if getattr(shell, "kernel", None) is not None else None
+
+
+def _matplotlib_defaults() -> None:
+    """Small, fixed-size figures; inline pictures in a kernel whatever MPLBACKEND says.
+
+    CI exports MPLBACKEND=Agg, which a kernel inherits: without the inline backend
+    ``plt.show()`` would show nothing there and the stored pictures would not match.
+    Outside a kernel (scripts, tests) the backend is left alone.
+    """
+    import matplotlib
+
+    shell = _kernel_shell()
+    if shell is not None:
+        shell.run_line_magic("matplotlib", "inline")
+    matplotlib.rcParams.update(
+        {"figure.dpi": 90, "savefig.dpi": 90, "font.size": 9, "figure.max_open_warning": 0}
+    )
+
+
+def setup(seed: int = 0, *, precision: int = 4) -> None:
+    """Seeds, threads, print precision and figure defaults: the first call of a notebook.
+
+    Seeds Python's, numpy's global and torch's random generators with ``seed``, runs
+    torch on one thread (the same sums in the same order on every run), prints tensors
+    and arrays with ``precision`` decimals (no scientific notation), and sets matplotlib
+    to small inline figures. Prints one line saying so and which data the notebook uses.
+    """
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+    torch.set_num_threads(1)
+    torch.set_printoptions(precision=precision, sci_mode=False)
+    np.set_printoptions(precision=precision, suppress=True, linewidth=100)
+    _matplotlib_defaults()
+    print(f"setup: seed {seed}, 1 torch thread, {precision} decimals; data: {_data_line()}")
+
+
+# --- the data switch -------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class LessonData:
+    """The dataset of a lesson and the sizes that go with it.
+
+    ``real`` is False for the synthetic motion of :mod:`data_tools.synthetic`. The
+    protocol's test subject is 5 as in the paper; a Human3.6M folder without S5 (the
+    release's test subject is often withheld) uses the validation subject 11 instead.
+    ``clip_frames`` is how many 25 Hz frames a lesson plays or draws at most.
+    """
+
+    dataset: RecordingSet
+    real: bool
+    train_subjects: tuple[int, ...]
+    test_subject: int
+    windows: str
+    clip_frames: int
+
+    def __str__(self) -> str:
+        kind = f"Human3.6M at {self.dataset.root}" if self.real else "synthetic motion"
+        return (
+            f"{kind}: subjects {self.dataset.subjects}, actions {self.dataset.actions()}; "
+            f"training subjects {list(self.train_subjects)}, test subject {self.test_subject}"
+        )
+
+
+def _data_source() -> str | None:
+    """The folder named by SCRNN_DATA, or None for the synthetic motion."""
+    value = os.environ.get(DATA_ENV, "").strip()
+    return None if value in ("", "synthetic") else value
+
+
+def _data_line() -> str:
+    source = _data_source()
+    if source is None:
+        return f"synthetic motion (set {DATA_ENV}=/path/to/h3.6m/dataset for Human3.6M)"
+    return f"Human3.6M from {DATA_ENV}={source}"
+
+
+def lesson_data(seed: int = 0) -> LessonData:
+    """The lesson's dataset: synthetic motion (``seed``), or Human3.6M from SCRNN_DATA.
+
+    The synthetic set is small and fast (4 actions, 10 s per recording); Human3.6M
+    brings 15 actions and longer clips (``clip_frames``). A SCRNN_DATA that is not a
+    data folder raises a DataError naming the variable.
+    """
+    source = _data_source()
+    train = (1, 6, 7, 8, 9)
+    if source is None:
+        data = synthetic_dataset(seed)
+        return LessonData(data, False, train, 5, "srnn8", clip_frames=125)
+    try:
+        data = H36MDataset(source)
+    except DataError as e:
+        raise DataError(f"{DATA_ENV}={source}: {e}") from None
+    test = 5 if 5 in data.subjects else 11
+    return LessonData(data, True, train, test, "srnn8", clip_frames=250)
+
+
+# --- check results ---------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class CheckResult:
+    """The verdict of a self-check: ``ok`` and the line that was printed.
+
+    True in a boolean context when the function is right. In a notebook it shows
+    nothing itself (the check has printed its line already).
+    """
+
+    exercise: str
+    ok: bool
+    message: str
+
+    def __bool__(self) -> bool:
+        return self.ok
+
+    def __str__(self) -> str:
+        return self.message
+
+    def _ipython_display_(self) -> None:
+        """Displays nothing: the line is printed once, by the check."""
+
+
+def _report(exercise: str, ok: bool, text: str) -> CheckResult:
+    mark = PASS_MARK if ok else FAIL_MARK
+    result = CheckResult(exercise, ok, f"{mark} {exercise}: {text}")
+    print(result.message)
+    return result
+
+
+def yours_or_library(yours: Callable, library: Callable, result: CheckResult) -> Callable:
+    """``yours`` when its check passed, else ``library``; prints which one is used.
+
+    The cells after an exercise go on with the library's function until the student's
+    is right, so a stub never breaks the rest of a notebook.
+    """
+    name = getattr(yours, "__name__", "your function")
+    lib = f"{library.__module__}.{library.__qualname__}"
+    if result.ok:
+        print(f"using your {name}")
+        return yours
+    print(f"using {lib} (your {name} is not right yet)")
+    return library
+
+
+# --- comparing answers -----------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Case:
+    """One seeded input of a check: positional arguments and a description for messages."""
+
+    args: tuple
+    label: str
+    kwargs: dict = field(default_factory=dict)
+    nan_hint: str | None = None  # added when the answer has a NaN or an infinity
+
+
+# A property takes the student's tensor and returns a problem in words, or None.
+Property = Callable[[torch.Tensor], str | None]
+# A known mistake: (hint, function computing the mistaken answer from the same args).
+Mistake = tuple[str, Callable[..., Any]]
+
+
+def _unravel(flat: int, shape: tuple[int, ...]) -> list[int]:
+    return [int(i) for i in np.unravel_index(flat, shape)]
+
+
+def _index(flat: int, shape: tuple[int, ...]) -> str:
+    return str(_unravel(flat, shape)) if shape else "[]"
+
+
+def _num(value: float) -> str:
+    """Six significant digits; rounding noise below 1e-12 shows as 0."""
+    return "0" if abs(value) < 1e-12 else f"{value:.6g}"
+
+
+def _form_problem(got: Any, expected: torch.Tensor) -> str | None:
+    """A tensor at all, of the right shape and dtype?"""
+    if not isinstance(got, torch.Tensor):
+        kind = type(got).__name__
+        return f"returned a {kind}, expected a torch.Tensor of shape {tuple(expected.shape)}"
+    if got.shape != expected.shape:
+        return f"returned shape {tuple(got.shape)}, expected {tuple(expected.shape)}"
+    if got.dtype != expected.dtype:
+        return (
+            f"returned dtype {got.dtype}, expected {expected.dtype} "
+            "(keep the dtype of the input, or give dtype= when you create a tensor)"
+        )
+    return None
+
+
+def _finite_problem(got: torch.Tensor) -> str | None:
+    bad = ~torch.isfinite(got)
+    if bad.any():
+        flat = int(bad.flatten().nonzero()[0])
+        return f"entry {_index(flat, tuple(got.shape))} is {got.flatten()[flat].item()}"
+    return None
+
+
+def _value_problem(got: torch.Tensor, expected: torch.Tensor, rtol: float, atol: float):
+    off = ~torch.isclose(got, expected, rtol=rtol, atol=atol)
+    if off.any():
+        flat = int(off.flatten().nonzero()[0])
+        g, e = got.flatten()[flat].item(), expected.flatten()[flat].item()
+        n, total = int(off.sum()), off.numel()
+        return (
+            f"entry {_index(flat, tuple(got.shape))} is {_num(g)}, expected {_num(e)} "
+            f"(off by {_num(g - e)}); {n} of {total} entries differ"
+        )
+    return None
+
+
+def tensor_problem(
+    got: Any,
+    expected: torch.Tensor,
+    *,
+    rtol: float = 1e-7,
+    atol: float = 1e-9,
+    properties: Sequence[Property] = (),
+) -> str | None:
+    """What is wrong with ``got`` against ``expected``, in words, or None when they agree.
+
+    Checked in this order: a tensor at all, the shape, the dtype, entries that are not
+    finite, each of ``properties`` (they name the idea that is missing, e.g. "row 3 sums
+    to 0.97, not 1"), then the first entry (row-major) that differs beyond
+    ``atol + rtol * |expected|`` and how many differ.
+    """
+    problem = _form_problem(got, expected)
+    if problem is None:
+        got = got.detach()
+        problem = _finite_problem(got)
+    if problem is None:
+        problem = next((p for p in (check(got) for check in properties) if p), None)
+    if problem is None:
+        problem = _value_problem(got, expected, rtol, atol)
+    return problem
+
+
+def sequence_problem(got: Any, expected: Sequence, item: str = "item") -> str | None:
+    """What is wrong with a list ``got`` against ``expected``, or None when equal."""
+    if isinstance(got, str | bytes) or not hasattr(got, "__len__"):
+        return f"returned a {type(got).__name__}, expected a list of {len(expected)} {item}s"
+    got = [_plain(v) for v in got]
+    for k, (g, e) in enumerate(zip(got, expected)):
+        if g != e:
+            return f"{item} {k} is {g}, expected {e}"
+    if len(got) != len(expected):
+        return f"returned {len(got)} {item}s, expected {len(expected)}: {list(expected)}"
+    return None
+
+
+def _plain(value: Any) -> Any:
+    """numpy ints and lists as plain ints and tuples, so that answers compare by value."""
+    if isinstance(value, list | tuple | np.ndarray):
+        return tuple(_plain(v) for v in value)
+    if isinstance(value, np.integer):
+        return int(value)
+    return value
+
+
+def rows_sum_to_one(got: torch.Tensor, tol: float = 1e-6) -> str | None:
+    """Property: every row (the last dim) sums to 1, as weights of a softmax do."""
+    sums = got.sum(-1)
+    off = (sums - 1).abs() > tol
+    if off.any():
+        flat = int(off.flatten().nonzero()[0])
+        row = _index(flat, tuple(sums.shape))
+        return f"row {row} sums to {_num(sums.flatten()[flat].item())}, not 1"
+    return None
+
+
+def symmetric(got: torch.Tensor, tol: float = 1e-9) -> str | None:
+    """Property: every matrix (the last two dims) equals its transpose."""
+    off = (got - got.transpose(-1, -2)).abs() > tol
+    if off.any():
+        flat = int(off.flatten().nonzero()[0])
+        idx = tuple(_unravel(flat, tuple(got.shape)))
+        swapped = (*idx[:-2], idx[-1], idx[-2])
+        return (
+            f"is not symmetric: entry {list(idx)} is {_num(got[idx].item())} but entry "
+            f"{list(swapped)} is {_num(got[swapped].item())}"
+        )
+    return None
+
+
+def unit_diagonal(got: torch.Tensor, tol: float = 1e-9) -> str | None:
+    """Property: every diagonal entry (of the last two dims) is 1."""
+    diag = got.diagonal(dim1=-2, dim2=-1)
+    off = (diag - 1).abs() > tol
+    if off.any():
+        flat = int(off.flatten().nonzero()[0])
+        idx = _unravel(flat, tuple(diag.shape))
+        where = [*idx[:-1], idx[-1], idx[-1]]
+        return f"diagonal entry {where} is {_num(diag.flatten()[flat].item())}, not 1"
+    return None
+
+
+def orthogonal(got: torch.Tensor, tol: float = 1e-9) -> str | None:
+    """Property: ``Q Q^T = I`` for every matrix Q (the last two dims): orthonormal rows."""
+    eye = torch.eye(got.shape[-1], dtype=got.dtype)
+    gram = got @ got.transpose(-1, -2)
+    off = (gram - eye).abs() > tol
+    if off.any():
+        flat = int(off.flatten().nonzero()[0])
+        idx = _unravel(flat, tuple(gram.shape))
+        value = gram.flatten()[flat].item()
+        want = 1.0 if idx[-1] == idx[-2] else 0.0
+        return (
+            f"is not orthogonal: entry {idx} of Q Q^T is {_num(value)}, not {want:g} "
+            "(the rows of a rotation have length 1 and are perpendicular)"
+        )
+    return None
+
+
+def proper_rotation(got: torch.Tensor, tol: float = 1e-9) -> str | None:
+    """Property: determinant +1 (a rotation, not a reflection)."""
+    det = torch.linalg.det(got)
+    off = (det - 1).abs() > tol
+    if off.any():
+        flat = int(off.flatten().nonzero()[0])
+        return f"has determinant {_num(det.flatten()[flat].item())}, not 1"
+    return None
+
+
+def _call(fn: Callable, case: Case) -> tuple[Any, str | None]:
+    """``fn(*case.args)`` and None, or None and the failure in words."""
+    name = getattr(fn, "__name__", "your function")
+    try:
+        return fn(*case.args, **case.kwargs), None
+    except NotImplementedError:
+        return None, (
+            f"not written yet: {name} still raises NotImplementedError; "
+            "replace that line with your code"
+        )
+    except Exception as e:  # a student's bug of any kind is reported, never raised
+        return None, f"{name} raised {type(e).__name__}: {e} ({case.label})"
+
+
+def run_check(
+    exercise: str,
+    fn: Callable,
+    cases: Sequence[Case],
+    reference: Callable,
+    *,
+    properties: Sequence[Property] = (),
+    mistakes: Sequence[Mistake] = (),
+    rtol: float = 1e-7,
+    atol: float = 1e-9,
+    item: str | None = None,
+) -> CheckResult:
+    """Run ``fn`` on every case, compare with ``reference``, print one line.
+
+    Tensor answers are compared with :func:`tensor_problem` (with ``properties``); with
+    ``item`` set, answers are sequences compared with :func:`sequence_problem`. When an
+    answer is wrong and equals one of the ``mistakes`` (or is not finite where the case
+    has a ``nan_hint``), the hint is added. The first case that fails is reported; when
+    none does, the line says so.
+    """
+    for case in cases:
+        got, failure = _call(fn, case)
+        if failure is not None:
+            return _report(exercise, False, failure)
+        expected = reference(*case.args, **case.kwargs)
+        if item is None:
+            problem = tensor_problem(got, expected, rtol=rtol, atol=atol, properties=properties)
+        else:
+            problem = sequence_problem(got, expected, item)
+        if problem is not None:
+            hint = _hint(got, case, mistakes, rtol=rtol, atol=atol, item=item)
+            text = f"{problem} ({case.label})" + (f". Hint: {hint}" if hint else "")
+            return _report(exercise, False, text)
+    return _report(exercise, True, f"right on all {len(cases)} seeded inputs")
+
+
+def _hint(got: Any, case: Case, mistakes: Sequence[Mistake], *, rtol, atol, item) -> str | None:
+    """The hint of the known mistake that ``got`` equals, if any."""
+    if case.nan_hint and isinstance(got, torch.Tensor) and not torch.isfinite(got).all():
+        return case.nan_hint
+    for hint, wrong in mistakes:
+        expected = wrong(*case.args, **case.kwargs)
+        if item is None:
+            same = tensor_problem(got, expected, rtol=rtol, atol=atol) is None
+        else:
+            same = sequence_problem(got, expected, item) is None
+        if same:
+            return hint
+    return None
+
+
+def _seeded(seed: int) -> torch.Generator:
+    return torch.Generator().manual_seed(seed)
+
+
+# --- notebook 01: rotations, the skeleton, the protocol ----------------------------------
+
+
+def check_rodrigues(fn: Callable) -> CheckResult:
+    """Exercise (01): ``fn(r)`` axis-angle [..., 3] -> rotation matrices [..., 3, 3]
+    (float64 in, float64 out), against :func:`data_tools.rotations.expmap_to_rotmat`.
+
+    Inputs: a quarter turn about z, a seeded batch whose row 2 is the zero rotation,
+    and a [2, 2, 3] batch.
+    """
+    from data_tools.rotations import expmap_to_rotmat
+
+    batch = torch.randn(5, 3, generator=_seeded(1), dtype=torch.float64)
+    batch[2] = 0.0
+    at_zero = "at r = 0 the angle is 0 and r / |r| is 0 / 0; give the identity there"
+    cases = [
+        Case((torch.tensor([0.0, 0.0, math.pi / 2], dtype=torch.float64),), "r = (0, 0, pi/2)"),
+        Case((batch,), "r of shape (5, 3) whose row 2 is (0, 0, 0), the zero rotation",
+             nan_hint=at_zero),
+        Case((torch.randn(2, 2, 3, generator=_seeded(2), dtype=torch.float64),),
+             "r of shape (2, 2, 3)"),
+    ]  # fmt: skip
+    mistakes = [
+        ("that is R^T, the rotation by -r: check the signs in K", lambda r: expmap_to_rotmat(-r)),
+    ]
+    return run_check(
+        "rodrigues", fn, cases, expmap_to_rotmat, properties=[orthogonal, proper_rotation],
+        mistakes=mistakes, rtol=1e-9, atol=1e-12,
+    )  # fmt: skip
+
+
+def check_non_bone_steps(fn: Callable) -> CheckResult:
+    """Exercise (01): ``fn(order, parents)`` -> the 0-based steps s where
+    ``order[s] -> order[s + 1]`` is not a bone, against
+    :func:`data_tools.skeleton.non_bone_steps`, on the four orders of Fig. 4 and a
+    three-joint chain."""
+    from data_tools.skeleton import joint_layout, joint_order, non_bone_steps
+
+    parents = joint_layout("paper17").parents
+    cases = [Case((joint_order(name), parents), f"the {name} order")
+             for name in ("traveling", "traveling-as-printed", "surrounding", "id")]  # fmt: skip
+    cases.append(Case(((0, 1, 2, 2, 0), (-1, 0, 1)), "order (0, 1, 2, 2, 0) on a chain 0-1-2"))
+    mistakes = [
+        ("a bone joins a joint and its parent, in either direction: check (a, b) and (b, a)",
+         lambda order, par: [s for s, (a, b) in enumerate(zip(order[:-1], order[1:]))
+                             if par[b] != a]),
+        ("the steps are counted from 0: step s goes from order[s] to order[s + 1]",
+         lambda order, par: [s + 1 for s in non_bone_steps(order, par)]),
+    ]  # fmt: skip
+    return run_check("non_bone_steps", fn, cases, non_bone_steps, mistakes=mistakes, item="step")
+
+
+def _window_starts_generator(lengths, n_windows=8):
+    """The protocol's draws made with numpy's Generator API instead: a known mistake."""
+    rng = np.random.default_rng(1234567890)
+    return [(k % 2 + 1, int(rng.integers(16, lengths[k % 2] - 150))) for k in range(n_windows)]
+
+
+def check_window_starts(fn: Callable) -> CheckResult:
+    """Exercise (01): ``fn(lengths, n_windows)`` -> the protocol's ``(sub, start)`` pairs,
+    against :func:`data_tools.protocol.window_starts`."""
+    from data_tools.protocol import window_starts
+
+    cases = [
+        Case(((250, 250), 8), "lengths (250, 250), 8 windows"),
+        Case(((1600, 1200), 8), "lengths (1600, 1200), 8 windows"),
+        Case(((700, 3000), 4), "lengths (700, 3000), 4 windows"),
+    ]
+    mistakes = [
+        (
+            "numpy.random.default_rng draws other numbers from the same seed; the "
+            "protocol uses a fresh legacy numpy.random.RandomState(1234567890)",
+            _window_starts_generator,
+        ),
+        (
+            "the start is the first observed frame; do not add the 50 observed frames",
+            lambda lengths, n: [(s, t + 50) for s, t in window_starts(lengths, n)],
+        ),
+        (
+            "window k uses sub-sequence k % 2 + 1 (1, 2, 1, 2, ...)",
+            lambda lengths, n: [(3 - s, t) for s, t in window_starts(lengths, n)],
+        ),
+    ]
+    return run_check("window_starts", fn, cases, window_starts, mistakes=mistakes, item="window")
+
+
+# --- notebook 04: the weighted gram loss ------------------------------------------------
+
+# The hand-worked example of the reading notes, item 10: d = 2, T' = 3.
+WORKED_TRUTH = ((1.0, 0.0), (1.0, 1.0), (0.0, 1.0))
+WORKED_PREDICTION = ((1.0, 0.0), (0.0, 1.0), (0.0, 1.0))
+
+
+def worked_example() -> tuple[torch.Tensor, torch.Tensor]:
+    """The reading notes' hand-worked example (item 10): ``(prediction, truth)``, each
+    [1, 3, 2] float64, so that every number of the lesson can be checked by hand."""
+    as_batch = lambda rows: torch.tensor([rows], dtype=torch.float64)  # noqa: E731
+    return as_batch(WORKED_PREDICTION), as_batch(WORKED_TRUTH)
+
+
+def check_rbf_weights(fn: Callable) -> CheckResult:
+    """Exercise (04): ``fn(frames, tau)`` -> Eq. 26's ``I`` [B, T', T'] for frames
+    [B, T', D], against :func:`scrnn_lite.losses.rbf_weights`."""
+    from .losses import rbf_weights
+
+    truth = worked_example()[1]
+    frames = torch.randn(2, 5, 4, generator=_seeded(3), dtype=torch.float64)
+    cases = [
+        Case((truth, 1.0), "the worked example, tau = 1"),
+        Case((frames, 2.0), "frames of shape (2, 5, 4), tau = 2"),
+        Case((frames, 0.5), "frames of shape (2, 5, 4), tau = 0.5"),
+    ]
+
+    def sq_dist(x):
+        return ((x[:, :, None] - x[:, None]) ** 2).sum(-1)
+
+    mistakes = [
+        ("Eq. 26 uses the squared distance ||x_i - x_j||^2",
+         lambda x, tau: torch.exp(-sq_dist(x).sqrt() / tau**2)),
+        ("divide by tau squared, not tau", lambda x, tau: torch.exp(-sq_dist(x) / tau)),
+        ("the exponent is negative: exp(-distance / tau^2)",
+         lambda x, tau: torch.exp(sq_dist(x) / tau**2)),
+    ]  # fmt: skip
+    return run_check(
+        "rbf_weights", fn, cases, rbf_weights, properties=[symmetric, unit_diagonal],
+        mistakes=mistakes, rtol=1e-9, atol=1e-12,
+    )  # fmt: skip
+
+
+def _gram_reference(frames: torch.Tensor, I: torch.Tensor, t: int) -> torch.Tensor:
+    from .losses import weighted_gram_matrices
+
+    return weighted_gram_matrices(frames, I)[:, t - 1, :t, :t]
+
+
+def check_weighted_gram(fn: Callable) -> CheckResult:
+    """Exercise (04): ``fn(frames, I, t)`` -> ``G(x_t)`` of Eq. 24, [B, t, t], for frames
+    [B, T', D], weights I [B, T', T'] and t = 1..T', against
+    :func:`scrnn_lite.losses.weighted_gram_matrices`."""
+    from .losses import rbf_weights
+
+    truth = worked_example()[1]
+    frames = torch.randn(2, 6, 4, generator=_seeded(4), dtype=torch.float64)
+    I_worked, I_frames = rbf_weights(truth, 1.0), rbf_weights(frames, 2.0)
+    cases = [
+        Case((truth, I_worked, 2), "the worked example, tau = 1, t' = 2"),
+        Case((truth, I_worked, 3), "the worked example, tau = 1, t' = 3"),
+        Case((frames, I_frames, 4), "frames of shape (2, 6, 4), tau = 2, t' = 4"),
+        Case((frames, I_frames, 1), "frames of shape (2, 6, 4), tau = 2, t' = 1"),
+    ]
+
+    def unweighted(x, I, t):
+        return x[:, :t] @ x[:, :t].transpose(1, 2)
+
+    def weighted_once(x, I, t):
+        return I[:, :t, t - 1, None] * unweighted(x, I, t)
+
+    mistakes = [
+        ("each frame i is weighted by I[i, t'], its similarity to frame t'", unweighted),
+        ("A = D X and G = A A^T, so entry (i, j) carries both I[i, t'] and I[j, t']",
+         weighted_once),
+    ]  # fmt: skip
+    return run_check(
+        "weighted_gram", fn, cases, _gram_reference, properties=[symmetric],
+        mistakes=mistakes, rtol=1e-9, atol=1e-12,
+    )  # fmt: skip
+
+
+def plane_rotation(d: int, i: int, j: int, angle: float) -> torch.Tensor:
+    """The rotation of R^d by ``angle`` in the plane of axes i and j: [d, d] float64.
+
+    The identity except ``Q[i, i] = Q[j, j] = cos(angle)``, ``Q[i, j] = -sin(angle)`` and
+    ``Q[j, i] = sin(angle)``. The reference of notebook 04's exercise, and what the
+    lesson uses until the student's version is right.
+    """
+    if not (0 <= i < d and 0 <= j < d and i != j):
+        raise ValueError(f"plane_rotation: axes i = {i}, j = {j} must differ and lie in 0..{d - 1}")
+    Q = torch.eye(d, dtype=torch.float64)
+    c, s = math.cos(angle), math.sin(angle)
+    Q[i, i], Q[j, j], Q[i, j], Q[j, i] = c, c, -s, s
+    return Q
+
+
+def check_plane_rotation(fn: Callable) -> CheckResult:
+    """Exercise (04): ``fn(d, i, j, angle)`` -> the plane rotation [d, d] float64,
+    against :func:`plane_rotation`."""
+    cases = [
+        Case((2, 0, 1, 0.7), "d = 2, i = 0, j = 1, angle = 0.7"),
+        Case((5, 1, 3, -1.2), "d = 5, i = 1, j = 3, angle = -1.2"),
+        Case((4, 3, 0, 2.0), "d = 4, i = 3, j = 0, angle = 2.0"),
+        Case((43, 0, 1, 0.7), "d = 43, i = 0, j = 1, angle = 0.7"),
+    ]
+    mistakes = [
+        ("that is the rotation by -angle: Q[i, j] = -sin(angle) and Q[j, i] = +sin(angle)",
+         lambda d, i, j, a: plane_rotation(d, i, j, -a)),
+    ]  # fmt: skip
+    return run_check(
+        "plane_rotation", fn, cases, plane_rotation, properties=[orthogonal, proper_rotation],
+        mistakes=mistakes, rtol=1e-12, atol=1e-12,
+    )  # fmt: skip
