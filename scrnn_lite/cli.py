@@ -6,6 +6,7 @@
     scrnn predict / animate --model ... --data ... --subject ... --action ...
     scrnn data check ROOT | scrnn data synth ROOT
     scrnn bench [--json OUT]
+    scrnn notebooks student OUT | scrnn notebooks regenerate [NOTEBOOK ...]
 
 Errors a user can cause print one line (no traceback) and exit with status 2.
 """
@@ -303,6 +304,18 @@ def cmd_bench(args) -> int:
     return 0
 
 
+def cmd_notebooks(args) -> int:
+    from . import notebooks
+
+    if args.notebooks_command == "student":
+        for path, names in notebooks.write_student_copies(args.out, args.notebooks):
+            print(f"wrote {path} (exercises: {', '.join(names) or 'none'})")
+        return 0
+    paths = args.paths or notebooks.find_notebooks(args.notebooks)
+    notebooks.regenerate(paths)
+    return 0
+
+
 # --- the parser ----------------------------------------------------------------------
 
 
@@ -420,6 +433,16 @@ def build_parser() -> argparse.ArgumentParser:
     )
     b.add_argument("--repeats", type=int, default=5)
     b.set_defaults(func=cmd_bench)
+
+    nb = sub.add_parser("notebooks", help="write student copies, or regenerate stored outputs")
+    nsub = nb.add_subparsers(dest="notebooks_command", required=True)
+    st = nsub.add_parser("student", help="copies with each solution replaced by a stub")
+    st.add_argument("out", help="folder for the copies")
+    rg = nsub.add_parser("regenerate", help="re-run notebooks on a fresh kernel, store outputs")
+    rg.add_argument("paths", nargs="*", help="notebooks (default: all lessons)")
+    for q in (st, rg):
+        q.add_argument("--notebooks", help="the lessons' folder (default: the kit's notebooks/)")
+    nb.set_defaults(func=cmd_notebooks)
     return p
 
 

@@ -312,3 +312,134 @@ def test_error_curves_refuse_mixed_metrics():
     b = _result({"walking": np.ones(4)}, metric="mpjpe_mm")
     with pytest.raises(DataError, match="mixed metrics"):
         viz.plot_error_curves({"a": a, "b": b})
+
+
+# --- lesson pictures -----------------------------------------------------------------
+
+
+def test_diagram_positions_put_the_17_joints_in_a_readable_front_view():
+    from data_tools.skeleton import joint_layout
+
+    xy = viz.diagram_positions()
+    assert xy.shape == (17, 2)
+    assert np.unique(xy.round(1), axis=0).shape[0] == 17  # no two joints on one spot
+    np.testing.assert_allclose(xy[0], (0.0, 0.0))  # the hips at the origin
+    assert xy[10, 1] == xy[:, 1].max()  # the head on top
+    assert xy[13, 0] > 0 > xy[16, 0]  # left hand (14) on the +x side, right hand (17) on -x
+    assert xy[3, 1] < xy[2, 1] < xy[1, 1]  # right leg hangs down: hip, knee, ankle
+    assert xy[8, 1] > xy[7, 1] > xy[0, 1]  # the spine drawn between the hips and the thorax
+    assert joint_layout("paper17").parents[7] == 0
+
+
+def test_plot_joint_order_draws_one_arrow_per_step_red_where_no_bone():
+    from matplotlib.colors import to_rgba
+    from matplotlib.patches import FancyArrowPatch
+
+    from data_tools.skeleton import joint_order
+
+    printed = joint_order("traveling-as-printed")
+    ax = viz.plot_joint_order(printed, title="as printed")
+    arrows = [p for p in ax.patches if isinstance(p, FancyArrowPatch)]
+    assert len(arrows) == len(printed) - 2  # 33 joints, 32 steps, one of them stays (a ring)
+    red = [i for i, a in enumerate(arrows) if a.get_edgecolor() == to_rgba(viz.NON_BONE_COLOR)]
+    assert red == [21]  # step 22 of 32 (15 -> 17); step 21 (15 -> 15) is the ring
+    assert arrows[21].get_linestyle() == "--"
+    rings = [line for line in ax.lines if line.get_marker() == "o"]
+    assert len(rings) == 1
+    np.testing.assert_allclose(rings[0].get_xydata()[0], viz.diagram_positions()[14])
+    assert sorted(t.get_text() for t in ax.texts) == sorted(str(k) for k in range(1, 18))
+    assert ax.get_title() == "as printed"
+    corrected = viz.plot_joint_order(joint_order("traveling"))
+    colors = {p.get_edgecolor() for p in corrected.patches if isinstance(p, FancyArrowPatch)}
+    assert to_rgba(viz.NON_BONE_COLOR) not in colors and len(colors) > 10
+
+
+def test_plot_joint_order_rejects_joints_outside_the_17():
+    with pytest.raises(DataError, match="0..16"):
+        viz.plot_joint_order([0, 17])
+
+
+def test_plot_matrix_is_the_matrix_with_1_based_integer_ticks():
+    m = np.arange(12.0).reshape(3, 4)
+    ax = viz.plot_matrix(m, title="G", vmin=0.0, vmax=20.0)
+    np.testing.assert_array_equal(ax.images[0].get_array(), m)
+    assert ax.images[0].get_extent() == [0.5, 4.5, 3.5, 0.5]
+    assert ax.images[0].get_clim() == (0.0, 20.0)
+    assert all(float(t).is_integer() for t in ax.get_xticks())
+    assert ax.get_title() == "G" and len(ax.figure.axes) == 2
+    with pytest.raises(DataError, match="2-d"):
+        viz.plot_matrix(np.zeros(3))
+
+
+def test_plot_protocol_windows_draws_observed_then_future_bars():
+    starts = [(1, 18), (2, 63), (1, 28)]
+    ax = viz.plot_protocol_windows(starts, (250, 260))
+    bars = ax.patches
+    assert len(bars) == 2 + 2 * len(starts)
+    assert [b.get_width() for b in bars[:2]] == [250, 260]  # the recordings
+    for k, (sub, s) in enumerate(starts):
+        observed, future = bars[2 + 2 * k], bars[3 + 2 * k]
+        assert (observed.get_x(), observed.get_width()) == (s, 50)
+        assert (future.get_x(), future.get_width()) == (s + 50, 100)
+        assert abs(observed.get_y() + observed.get_height() / 2 - sub) < 0.5
+    assert [t.get_text() for t in ax.texts] == ["0", "1", "2"]
+
+
+def test_show_frame_prints_the_hands_and_feet_and_draws_the_frame(capsys):
+    frames = _frames(3, seed=11)
+    fig = viz.show_frame(frames, 2)
+    line = capsys.readouterr().out.strip()
+    pos = forward_kinematics(frames[2])
+    x, y, z = np.round(pos[19]).astype(int)  # LeftHand
+    assert line.startswith("frame 2 of 0..2 (0.08 s), mm: ")
+    assert f"LeftHand ({x}, {y}, {z})" in line
+    assert [p.split(" (")[0] for p in line.split(": ")[1].split("), ")] == [
+        "LeftHand", "RightHand", "LeftFoot", "RightFoot"]  # fmt: skip
+    assert len(_line3d(fig.axes[0])) == 31
+    with pytest.raises(DataError, match="frame: expected 0..2"):
+        viz.show_frame(frames, 3)
+
+
+def _redrawn(out: str) -> str:
+    """What a widget printed after clearing its output (outside a kernel, clear_output
+    writes terminal codes ending in a carriage return)."""
+    return out.split("\r")[-1]
+
+
+def test_skeleton_player_redraws_when_the_slider_moves(capsys):
+    frames = _frames(4, seed=12)
+    player = viz.skeleton_player(frames)
+    play, slider = player.children[0].children
+    assert (slider.min, slider.max, play.max) == (0, 3, 3)
+    assert play.interval == 40  # 25 frames per second
+    capsys.readouterr()
+    slider.value = 3
+    assert _redrawn(capsys.readouterr().out).startswith("frame 3 of 0..3 (0.12 s)")
+
+
+def test_show_rbf_prints_the_weights_of_step_t_and_draws_I_and_G(capsys):
+    import torch
+
+    from scrnn_lite import losses
+
+    frames = np.random.default_rng(13).normal(size=(5, 3))
+    fig = viz.show_rbf(frames, tau=1.5, step=3)
+    x = torch.as_tensor(frames)[None]
+    I = losses.rbf_weights(x, 1.5)[0]
+    G = losses.weighted_gram_matrices(x, I[None])[0, 2, :3, :3]
+    weights = " ".join(f"{w:.2f}" for w in I[:3, 2].tolist())
+    assert capsys.readouterr().out == f"tau = 1.5, t' = 3: I[i, 3] for i = 1..3: {weights}\n"
+    left, right = fig.axes[:2]  # then the two colour bars
+    np.testing.assert_allclose(left.images[0].get_array(), I.numpy())
+    np.testing.assert_allclose(right.images[0].get_array(), G.numpy())
+    with pytest.raises(DataError, match="step: expected t' in 1..5"):
+        viz.show_rbf(frames, step=6)
+
+
+def test_rbf_explorer_redraws_for_each_tau(capsys):
+    player = viz.rbf_explorer(np.random.default_rng(14).normal(size=(4, 2)))
+    tau, step = player.children[0].children
+    assert (tau.value, step.value, step.max) == (2.0, 4, 4)
+    capsys.readouterr()
+    tau.value = 0.5
+    assert _redrawn(capsys.readouterr().out).startswith("tau = 0.5, t' = 4:")

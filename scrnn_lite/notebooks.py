@@ -1,0 +1,216 @@
+"""The lessons' notebooks: student copies and fresh outputs (``scrnn notebooks ...``).
+
+**Student copies.** An exercise's solution is a code cell tagged ``solution`` that holds
+functions (and, if need be, imports and comments). The student copy keeps every cell but
+clears all outputs, and in each solution cell keeps each function's ``def`` line and
+docstring and replaces the rest of its body with
+``raise NotImplementedError("Exercise: write <name>")``; the cell's tag becomes
+``exercise``. The self-check after it (:mod:`scrnn_lite.teaching`) then reports "not
+written yet", and the cells after it go on with the library's function, so the whole
+copy runs.
+
+**Regenerating.** :func:`regenerate` runs each notebook top to bottom on a fresh kernel
+of this Python (nbclient) in the notebook's folder and stores the outputs, with no
+timing metadata. The stored outputs are those of the synthetic data: ``SCRNN_DATA`` is
+removed from the kernel's environment. The tests (nbval) run every notebook the same
+way and compare its outputs with the stored ones, so a notebook whose code changed
+without regenerating fails them.
+"""
+
+from __future__ import annotations
+
+import ast
+import os
+import sys
+import time
+from collections.abc import Iterable
+from pathlib import Path
+
+from .errors import ConfigError
+
+SOLUTION_TAG = "solution"
+EXERCISE_TAG = "exercise"
+KERNEL_NAME = "scrnn-kit-this-python"
+CELL_TIMEOUT_S = 600
+
+
+def default_folder() -> Path:
+    """The kit's ``notebooks/`` folder (beside the packages in a clone of the kit)."""
+    return Path(__file__).resolve().parent.parent / "notebooks"
+
+
+def find_notebooks(folder: str | os.PathLike | None = None) -> list[Path]:
+    """The lessons ``NN_*.ipynb`` of ``folder`` (default: :func:`default_folder`), sorted."""
+    folder = Path(folder) if folder is not None else default_folder()
+    if not folder.is_dir():
+        raise ConfigError(f"no notebooks folder at {folder} (pass --notebooks DIR)")
+    found = sorted(p for p in folder.glob("[0-9][0-9]_*.ipynb"))
+    if not found:
+        raise ConfigError(f"{folder}: no notebooks named NN_*.ipynb")
+    return found
+
+
+# --- student copies --------------------------------------------------------------------
+
+
+def _stub_line(name: str, indent: str) -> str:
+    return f'{indent}raise NotImplementedError("Exercise: write {name}")'
+
+
+def stub_source(source: str, where: str = "cell") -> str:
+    """The student version of a solution cell: function bodies after their docstrings
+    become ``raise NotImplementedError(...)``; everything else is kept line for line.
+
+    A solution cell holds only functions, imports and comments; anything else would
+    run in the student copy with the solution in it, so it is refused (ConfigError
+    naming ``where``).
+    """
+    try:
+        tree = ast.parse(source)
+    except SyntaxError as e:
+        raise ConfigError(f"{where}: the solution does not parse ({e})") from None
+    lines = source.splitlines()
+    cuts = []  # (first line to drop, last line to drop, replacement), 1-based, inclusive
+    for node in tree.body:
+        if isinstance(node, ast.Import | ast.ImportFrom):
+            continue
+        if not isinstance(node, ast.FunctionDef):
+            raise ConfigError(
+                f"{where}: a solution cell holds functions (and imports) only; "
+                f"line {node.lineno} is something else ({type(node).__name__})"
+            )
+        body = node.body
+        has_doc = (
+            isinstance(body[0], ast.Expr)
+            and isinstance(body[0].value, ast.Constant)
+            and isinstance(body[0].value.value, str)
+        )
+        first = body[0].end_lineno + 1 if has_doc else body[0].lineno
+        indent = " " * body[0].col_offset
+        cuts.append((first, node.end_lineno, _stub_line(node.name, indent)))
+    if not cuts:
+        raise ConfigError(f"{where}: a solution cell defines no function")
+    for first, last, replacement in reversed(cuts):
+        lines[first - 1 : last] = [replacement]
+    return "\n".join(lines)
+
+
+def student_copy(nb, where: str = "notebook"):
+    """A student copy of notebook ``nb`` (nbformat): stubs, no outputs, no widget state.
+
+    Returns ``(copy, names)``, ``names`` being the functions the student writes.
+    """
+    import nbformat
+
+    copy = nbformat.from_dict(nb)
+    copy.metadata.pop("widgets", None)
+    names = []
+    for index, cell in enumerate(copy.cells):
+        if cell.cell_type != "code":
+            continue
+        cell.outputs = []
+        cell.execution_count = None
+        cell.metadata.pop("execution", None)
+        tags = cell.metadata.get("tags", [])
+        if SOLUTION_TAG in tags:
+            cell.source = stub_source(cell.source, f"{where}, cell {index}")
+            names += [n.name for n in ast.parse(cell.source).body if isinstance(n, ast.FunctionDef)]
+            cell.metadata["tags"] = [EXERCISE_TAG if t == SOLUTION_TAG else t for t in tags]
+    return copy, names
+
+
+def write_student_copies(out: str | os.PathLike, folder=None) -> list[tuple[Path, list[str]]]:
+    """Write a student copy of every lesson of ``folder`` into ``out`` (created as needed).
+
+    Returns each written path with its exercises' function names. Refuses to write
+    into the folder of the notebooks themselves, which would replace the solutions.
+    """
+    import nbformat
+
+    sources = find_notebooks(folder)
+    out = Path(out)
+    if out.resolve() == sources[0].parent.resolve():
+        raise ConfigError(f"{out}: that is the notebooks' own folder; choose another OUT")
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    for path in sources:
+        nb = nbformat.read(path, as_version=4)
+        copy, names = student_copy(nb, path.name)
+        target = out / path.name
+        nbformat.write(copy, target)
+        written.append((target, names))
+    return written
+
+
+# --- running notebooks -----------------------------------------------------------------
+
+
+def _kernel_manager():
+    """A kernel manager whose kernel is this Python (not whatever "python3" names)."""
+    import ipykernel.kernelspec
+    from jupyter_client.kernelspec import KernelSpecManager
+    from jupyter_client.manager import AsyncKernelManager
+
+    class ThisPython(KernelSpecManager):
+        def get_kernel_spec(self, kernel_name):
+            if kernel_name == KERNEL_NAME:
+                spec = ipykernel.kernelspec.get_kernel_dict()
+                return self.kernel_spec_class(resource_dir=ipykernel.kernelspec.RESOURCES, **spec)
+            return super().get_kernel_spec(kernel_name)
+
+    return AsyncKernelManager(kernel_name=KERNEL_NAME, kernel_spec_manager=ThisPython())
+
+
+def kernel_environment() -> dict[str, str]:
+    """This process's environment without SCRNN_DATA: stored outputs are synthetic."""
+    from .teaching import DATA_ENV
+
+    env = dict(os.environ)
+    env.pop(DATA_ENV, None)
+    return env
+
+
+def execute(nb, folder: str | os.PathLike, *, timeout: int = CELL_TIMEOUT_S):
+    """Run notebook ``nb`` (nbformat, changed in place) top to bottom on a fresh kernel
+    whose working folder is ``folder``. A cell that raises stops it with
+    ``nbclient.exceptions.CellExecutionError``. Returns ``nb``."""
+    from nbclient import NotebookClient
+
+    client = NotebookClient(
+        nb,
+        km=_kernel_manager(),
+        timeout=timeout,
+        record_timing=False,
+        resources={"metadata": {"path": str(folder)}},
+    )
+    client.execute(env=kernel_environment())
+    return nb
+
+
+def regenerate(paths: Iterable[str | os.PathLike], *, progress: bool = True) -> list[float]:
+    """Re-run each notebook on a fresh kernel and store its outputs; the seconds each took."""
+    import nbformat
+
+    from .teaching import DATA_ENV
+
+    if progress and os.environ.get(DATA_ENV):
+        print(f"note: {DATA_ENV} is ignored here; stored outputs are those of the synthetic data")
+    from nbclient.exceptions import CellExecutionError
+
+    seconds = []
+    for path in map(Path, paths):
+        if not path.is_file():
+            raise ConfigError(f"{path}: no such notebook")
+        nb = nbformat.read(path, as_version=4)
+        start = time.perf_counter()
+        try:
+            execute(nb, path.parent)
+        except CellExecutionError as e:
+            raise ConfigError(
+                f"{path}: a cell failed, the notebook is left as it was\n{e}"
+            ) from None
+        seconds.append(time.perf_counter() - start)
+        nbformat.write(nb, path)
+        if progress:
+            print(f"{path}: {len(nb.cells)} cells, run in {seconds[-1]:.1f} s", file=sys.stderr)
+    return seconds

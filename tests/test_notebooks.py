@@ -1,0 +1,281 @@
+"""Tests of the lessons' notebooks beyond nbval: the stored notebooks are one fresh run
+and follow the lesson layout; student copies stub every solution and still run; and
+``scrnn notebooks regenerate`` stores what a fresh kernel prints.
+
+nbval (``pytest --nbval``, in the same run) re-executes every stored notebook and
+compares its outputs: that is the staleness check. The tests here make sure nbval has
+something to compare (every cell run, in order) and test the two commands."""
+
+from __future__ import annotations
+
+import ast
+import json
+
+import nbformat
+import pytest
+
+from scrnn_lite import notebooks
+from scrnn_lite.cli import main
+from scrnn_lite.errors import ConfigError
+from scrnn_lite.teaching import DATA_ENV, FAIL_MARK, PASS_MARK
+
+LESSONS = notebooks.find_notebooks()
+IDS = [p.name for p in LESSONS]
+
+
+def code_cells(nb):
+    return [c for c in nb.cells if c.cell_type == "code"]
+
+
+def tags(cell) -> list[str]:
+    return cell.metadata.get("tags", [])
+
+
+def text_of(cell) -> str:
+    """Everything a code cell printed or returned as text."""
+    parts = []
+    for out in cell.outputs:
+        if out.output_type == "stream":
+            parts.append(out.text)
+        elif "data" in out:
+            parts.append(out.data.get("text/plain", ""))
+    return "".join(parts)
+
+
+@pytest.fixture(scope="module", params=LESSONS, ids=IDS)
+def lesson(request):
+    return nbformat.read(request.param, as_version=4)
+
+
+# --- the stored notebooks --------------------------------------------------------------
+
+
+def test_the_two_lessons_without_the_model_are_there():
+    assert {"01_data.ipynb", "04_gram_loss.ipynb"} <= set(IDS)
+
+
+def test_stored_outputs_are_one_fresh_run_without_errors_or_timings(lesson):
+    cells = code_cells(lesson)
+    # nbval skips a cell that was never run, so every cell must have been, in order
+    assert [c.execution_count for c in cells] == list(range(1, len(cells) + 1))
+    for cell in cells:
+        assert all(out.output_type != "error" for out in cell.outputs), cell.source
+        assert "execution" not in cell.metadata  # no timestamps
+
+
+def test_outputs_hold_no_addresses_or_paths(lesson):
+    from pathlib import Path
+
+    repo = str(Path(notebooks.__file__).resolve().parent.parent)
+    for cell in code_cells(lesson):
+        text = text_of(cell)
+        assert " at 0x" not in text and repo not in text and "/tmp/" not in text, text
+
+
+def test_every_cell_with_a_picture_ends_with_plt_show(lesson):
+    for cell in code_cells(lesson):
+        pictures = any("image/png" in out.get("data", {}) for out in cell.outputs)
+        if pictures and "nbval-ignore-output" not in tags(cell):
+            assert cell.source.rstrip().endswith("plt.show()"), cell.source
+
+
+def test_a_lesson_opens_with_goals_assumptions_and_time_and_ends_with_the_next_step(lesson):
+    first, last = lesson.cells[0], lesson.cells[-1]
+    assert first.cell_type == last.cell_type == "markdown"
+    for heading in ("**Learning goals.**", "**Assumes:**", "**Time:**"):
+        assert heading in first.source
+    assert "## Summary" in last.source and "**Next:**" in last.source
+    setup = code_cells(lesson)[0].source
+    assert "teaching.setup(seed=0)" in setup
+
+
+def test_each_solution_is_followed_by_its_self_check_which_passes(lesson):
+    cells = lesson.cells
+    solutions = [i for i, c in enumerate(cells) if "solution" in tags(c)]
+    assert len(solutions) >= 2
+    for i in solutions:
+        names = [n.name for n in ast.parse(cells[i].source).body if isinstance(n, ast.FunctionDef)]
+        check = cells[i + 1]
+        assert check.cell_type == "code" and "teaching.check_" in check.source
+        assert all(name in check.source for name in names)
+        assert text_of(check).startswith(f"{PASS_MARK} ")
+
+
+def test_nothing_is_defined_outside_the_exercises(lesson):
+    for cell in code_cells(lesson):
+        if "solution" in tags(cell):
+            continue
+        defined = [
+            n for n in ast.walk(ast.parse(cell.source))
+            if isinstance(n, ast.FunctionDef | ast.ClassDef | ast.Lambda)
+        ]  # fmt: skip
+        assert not defined, cell.source
+
+
+def test_the_widget_comes_after_a_plain_call_whose_output_is_compared(lesson):
+    cells = code_cells(lesson)
+    widgets = [i for i, c in enumerate(cells) if "nbval-ignore-output" in tags(c)]
+    assert widgets
+    for i in widgets:
+        plain = cells[i - 1]
+        assert "nbval-ignore-output" not in tags(plain) and text_of(plain).strip()
+        assert any("image/png" in out.get("data", {}) for out in plain.outputs)
+
+
+def test_nbval_compares_stdout_but_not_stderr():
+    from pathlib import Path
+
+    conftest = (Path(LESSONS[0]).parent / "conftest.py").read_text()
+    assert 'skip_compare += ("stderr",)' in conftest
+
+
+# --- student copies ---------------------------------------------------------------------
+
+SOLUTION = '''import math
+
+# a comment stays
+def area(r):
+    """The area of a disc."""
+    return math.pi * r**2
+
+
+@staticmethod
+def twice(x):
+    y = 2 * x
+    return y
+'''
+
+
+def test_stub_source_keeps_signatures_docstrings_and_comments():
+    stub = notebooks.stub_source(SOLUTION)
+    assert stub.splitlines() == [
+        "import math",
+        "",
+        "# a comment stays",
+        "def area(r):",
+        '    """The area of a disc."""',
+        '    raise NotImplementedError("Exercise: write area")',
+        "",
+        "",
+        "@staticmethod",
+        "def twice(x):",
+        '    raise NotImplementedError("Exercise: write twice")',
+    ]
+    namespace = {}
+    exec(stub, namespace)
+    with pytest.raises(NotImplementedError, match="write area"):
+        namespace["area"](1.0)
+
+
+def test_stub_source_refuses_a_solution_cell_that_does_more_than_define():
+    with pytest.raises(ConfigError, match=r"^cell 7: .* line 2 is something else \(Assign\)"):
+        notebooks.stub_source("import os\nx = 1\n", "cell 7")
+    with pytest.raises(ConfigError, match="defines no function"):
+        notebooks.stub_source("import os\n")
+    with pytest.raises(ConfigError, match="does not parse"):
+        notebooks.stub_source("def f(:\n")
+
+
+def test_student_copy_stubs_only_solution_cells_and_clears_outputs(lesson):
+    copy, names = notebooks.student_copy(lesson)
+    assert len(names) >= 2
+    assert "widgets" not in copy.metadata
+    for original, cell in zip(lesson.cells, copy.cells):
+        assert cell.cell_type == original.cell_type
+        if cell.cell_type != "code":
+            assert cell.source == original.source
+            continue
+        assert cell.outputs == [] and cell.execution_count is None
+        if "solution" in tags(original):
+            assert tags(cell) == ["exercise"]
+            assert "NotImplementedError" in cell.source
+        else:
+            assert cell.source == original.source
+    assert lesson.cells[1].outputs  # the original is left as it was
+
+
+def test_scrnn_notebooks_student_writes_one_copy_per_lesson(tmp_path, capsys):
+    assert main(["notebooks", "student", str(tmp_path / "copies")]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert [line.split(" (")[0] for line in out] == [
+        f"wrote {tmp_path / 'copies' / name}" for name in IDS
+    ]
+    assert "(exercises: rodrigues, non_bone_steps, window_starts)" in out[0]
+    assert sorted(p.name for p in (tmp_path / "copies").iterdir()) == IDS
+
+
+def test_scrnn_notebooks_student_refuses_the_lessons_own_folder(capsys):
+    assert main(["notebooks", "student", str(LESSONS[0].parent)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("scrnn notebooks: error: ") and "own folder" in err
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path", LESSONS, ids=IDS)
+def test_a_student_copy_runs_and_reports_every_exercise_as_not_written(path, tmp_path):
+    copy, names = notebooks.student_copy(nbformat.read(path, as_version=4))
+    notebooks.execute(copy, tmp_path)  # raises CellExecutionError if any cell fails
+    lines = [line for c in code_cells(copy) for line in text_of(c).splitlines()]
+    for name in names:
+        assert f"{FAIL_MARK} {name}: not written yet: {name} still raises NotImplementedError; " \
+               "replace that line with your code" in lines  # fmt: skip
+    assert not [line for line in lines if line.startswith(PASS_MARK)]
+    fallbacks = [line for line in lines if line.startswith("using ")]
+    assert fallbacks and all("is not right yet" in line for line in fallbacks)
+
+
+# --- regenerating ------------------------------------------------------------------------
+
+
+def tiny_notebook(*sources):
+    nb = nbformat.v4.new_notebook()
+    nb.metadata.kernelspec = {"name": "python3", "display_name": "Python 3", "language": "python"}
+    nb.cells = [nbformat.v4.new_code_cell(s) for s in sources]
+    return nb
+
+
+@pytest.mark.slow
+def test_regenerate_stores_a_fresh_run_of_the_synthetic_data(tmp_path, monkeypatch, capsys):
+    path = tmp_path / "01_tiny.ipynb"
+    nb = tiny_notebook(
+        "import os\nprint(os.environ.get('SCRNN_DATA', 'synthetic'))",
+        "from pathlib import Path\nprint(Path.cwd().name)",
+        "21 * 2",
+    )
+    nb.cells[2].outputs = [nbformat.v4.new_output("stream", text="stale\n")]
+    nbformat.write(nb, path)
+    monkeypatch.setenv(DATA_ENV, "/somewhere/else")
+    assert main(["notebooks", "regenerate", str(path)]) == 0
+    assert "SCRNN_DATA is ignored here" in capsys.readouterr().out
+    stored = nbformat.read(path, as_version=4)
+    assert [c.execution_count for c in stored.cells] == [1, 2, 3]
+    assert [text_of(c) for c in stored.cells] == ["synthetic\n", f"{tmp_path.name}\n", "42"]
+    assert all("execution" not in c.metadata for c in stored.cells)
+
+
+@pytest.mark.slow
+def test_regenerate_leaves_a_failing_notebook_as_it_was(tmp_path, capsys):
+    path = tmp_path / "01_broken.ipynb"
+    nbformat.write(tiny_notebook("print('fine')", "1 / 0"), path)
+    before = path.read_text()
+    assert main(["notebooks", "regenerate", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert f"{path}: a cell failed, the notebook is left as it was" in err
+    assert "ZeroDivisionError" in err
+    assert path.read_text() == before
+
+
+def test_regenerate_names_a_missing_notebook(tmp_path, capsys):
+    assert main(["notebooks", "regenerate", str(tmp_path / "nope.ipynb")]) == 2
+    assert "nope.ipynb: no such notebook" in capsys.readouterr().err
+
+
+def test_find_notebooks_lists_the_lessons_in_order(tmp_path):
+    assert LESSONS == sorted(LESSONS) and all(p.suffix == ".ipynb" for p in LESSONS)
+    with pytest.raises(ConfigError, match="no notebooks named"):
+        notebooks.find_notebooks(tmp_path)
+    with pytest.raises(ConfigError, match="no notebooks folder"):
+        notebooks.find_notebooks(tmp_path / "none")
+    (tmp_path / "01_a.ipynb").write_text(json.dumps(tiny_notebook("1")))
+    (tmp_path / "scratch.ipynb").write_text(json.dumps(tiny_notebook("1")))
+    assert [p.name for p in notebooks.find_notebooks(tmp_path)] == ["01_a.ipynb"]
