@@ -12,7 +12,9 @@ copy runs.
 **Regenerating.** :func:`regenerate` runs each notebook top to bottom on a fresh kernel
 of this Python (nbclient) in the notebook's folder and stores the outputs, with no
 timing metadata. The stored outputs are those of the synthetic data: ``SCRNN_DATA`` is
-removed from the kernel's environment. The tests (nbval) run every notebook the same
+removed from the kernel's environment, and widgets get ids in the order they were made,
+so that a notebook whose outputs did not change is written byte for byte as before.
+The tests (nbval) run every notebook the same
 way and compare its outputs with the stored ones, so a notebook whose code changed
 without regenerating fails them.
 """
@@ -21,6 +23,7 @@ from __future__ import annotations
 
 import ast
 import os
+import subprocess
 import sys
 import time
 from collections.abc import Iterable
@@ -183,7 +186,29 @@ def execute(nb, folder: str | os.PathLike, *, timeout: int = CELL_TIMEOUT_S):
         record_timing=False,
         resources={"metadata": {"path": str(folder)}},
     )
-    client.execute(env=kernel_environment())
+    # the kernel process's own log (a transport notice at start) is no output of the notebook
+    client.execute(env=kernel_environment(), stderr=subprocess.DEVNULL)
+    return nb
+
+
+WIDGET_STATE = "application/vnd.jupyter.widget-state+json"
+
+
+def stable_widget_ids(nb):
+    """Name the stored widgets 0, 1, 2, ... in the order they were made (nb changed in
+    place, returned). A kernel gives widgets random ids; renamed, a notebook whose
+    outputs did not change is stored byte for byte as before."""
+    import nbformat
+
+    state = nb.metadata.get("widgets", {}).get(WIDGET_STATE, {}).get("state", {})
+    if not state:
+        return nb
+    text = nbformat.writes(nb)
+    for n, model_id in enumerate(list(state)):
+        text = text.replace(model_id, f"{n:032x}")  # same length and form as the random ids
+    renamed = nbformat.reads(text, as_version=4)
+    nb.clear()
+    nb.update(renamed)
     return nb
 
 
@@ -210,7 +235,7 @@ def regenerate(paths: Iterable[str | os.PathLike], *, progress: bool = True) -> 
                 f"{path}: a cell failed, the notebook is left as it was\n{e}"
             ) from None
         seconds.append(time.perf_counter() - start)
-        nbformat.write(nb, path)
+        nbformat.write(stable_widget_ids(nb), path)
         if progress:
             print(f"{path}: {len(nb.cells)} cells, run in {seconds[-1]:.1f} s", file=sys.stderr)
     return seconds

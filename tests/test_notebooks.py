@@ -254,6 +254,34 @@ def test_regenerate_stores_a_fresh_run_of_the_synthetic_data(tmp_path, monkeypat
 
 
 @pytest.mark.slow
+def test_regenerating_twice_writes_the_same_bytes_widgets_included(tmp_path):
+    path = tmp_path / "01_widget.ipynb"
+    nbformat.write(tiny_notebook("import ipywidgets\nipywidgets.IntSlider(3)"), path)
+    notebooks.regenerate([path], progress=False)
+    first = path.read_bytes()
+    notebooks.regenerate([path], progress=False)
+    assert path.read_bytes() == first
+    stored = nbformat.read(path, as_version=4)
+    view = stored.cells[0].outputs[0].data["application/vnd.jupyter.widget-view+json"]
+    assert view["model_id"] in stored.metadata.widgets[notebooks.WIDGET_STATE]["state"]
+
+
+def test_stable_widget_ids_rename_the_state_and_the_views_alike():
+    nb = tiny_notebook("w")
+    ids = ["9f3c" * 8, "01ab" * 8]
+    nb.metadata.widgets = {notebooks.WIDGET_STATE: {"state": {i: {"state": {}} for i in ids}}}
+    view = {"model_id": ids[1], "version_major": 2, "version_minor": 0}
+    nb.cells[0].outputs = [nbformat.v4.new_output(
+        "display_data", data={"application/vnd.jupyter.widget-view+json": view})]  # fmt: skip
+    notebooks.stable_widget_ids(nb)
+    state = nb.metadata.widgets[notebooks.WIDGET_STATE]["state"]
+    assert sorted(state) == [f"{0:032x}", f"{1:032x}"]
+    assert nb.cells[0].outputs[0].data["application/vnd.jupyter.widget-view+json"]["model_id"] == (
+        f"{1:032x}"
+    )
+
+
+@pytest.mark.slow
 def test_regenerate_leaves_a_failing_notebook_as_it_was(tmp_path, capsys):
     path = tmp_path / "01_broken.ipynb"
     nbformat.write(tiny_notebook("print('fine')", "1 / 0"), path)
