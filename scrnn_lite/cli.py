@@ -7,6 +7,7 @@
     scrnn data check ROOT | scrnn data synth ROOT
     scrnn bench [--json OUT]
     scrnn doctor [--json]                         will the notebooks run here?
+    scrnn notebooks student OUT | scrnn notebooks regenerate [NOTEBOOK ...]
 
 Errors a user can cause print one line (no traceback) and exit with status 2.
 """
@@ -356,6 +357,18 @@ def cmd_doctor(args) -> int:
     return run_doctor(as_json=args.json)
 
 
+def cmd_notebooks(args) -> int:
+    from . import notebooks
+
+    if args.notebooks_command == "student":
+        for path, names in notebooks.write_student_copies(args.out, args.notebooks):
+            print(f"wrote {path} (exercises: {', '.join(names) or 'none'})")
+        return 0
+    paths = args.paths or notebooks.find_notebooks(args.notebooks)
+    notebooks.regenerate(paths)
+    return 0
+
+
 # --- the parser ----------------------------------------------------------------------
 
 
@@ -477,6 +490,16 @@ def build_parser() -> argparse.ArgumentParser:
     dr = sub.add_parser("doctor", help="check that the notebooks will run here; say what to fix")
     dr.add_argument("--json", action="store_true", help="print the results as one JSON object")
     dr.set_defaults(func=cmd_doctor)
+
+    nb = sub.add_parser("notebooks", help="write student copies, or regenerate stored outputs")
+    nsub = nb.add_subparsers(dest="notebooks_command", required=True)
+    st = nsub.add_parser("student", help="copies with each solution replaced by a stub")
+    st.add_argument("out", help="folder for the copies")
+    rg = nsub.add_parser("regenerate", help="re-run notebooks on a fresh kernel, store outputs")
+    rg.add_argument("paths", nargs="*", help="notebooks (default: all lessons)")
+    for q in (st, rg):
+        q.add_argument("--notebooks", help="the lessons' folder (default: the kit's notebooks/)")
+    nb.set_defaults(func=cmd_notebooks)
     return p
 
 
