@@ -190,6 +190,31 @@ def subsample(frames_50hz: np.ndarray, rate: int = 25) -> np.ndarray:
 # --- the dataset ---------------------------------------------------------------------
 
 _FILE_RE = re.compile(r"^(?P<action>[a-z]+)_(?P<sub>\d+)\.txt(\.gz)?$")
+_SUBJECT_RE = re.compile(r"S\d+")
+_LIKE_SUBJECT_RE = re.compile(r"^[sS]\d+")  # "S5.zip", "s5": meant as a subject, not read
+
+
+def _entries(folder: Path) -> list[Path]:
+    """The entries of a data folder; one that may not be read is an error naming it."""
+    try:
+        return sorted(folder.iterdir())
+    except PermissionError:
+        raise DataError(
+            f"{folder}: permission denied: this user may not read the folder (see its "
+            "owner and mode, e.g. ls -ld)"
+        ) from None
+    except OSError as e:
+        raise DataError(f"{folder}: cannot read the folder ({e.strerror or e})") from None
+
+
+def _is_file(path: Path) -> bool:
+    """``Path.is_file``, where a folder that may not be searched is an error naming it."""
+    try:
+        return path.is_file()
+    except PermissionError:
+        raise DataError(
+            f"{path.parent}: permission denied: this user may not open the files in it"
+        ) from None
 
 
 @dataclass(frozen=True, order=True)
@@ -240,7 +265,11 @@ class H36MDataset(RecordingSet):
 
     def __init__(self, root: str | os.PathLike, *, use_cache: bool = True):
         self.root = Path(root).expanduser()
-        if not self.root.is_dir():
+        try:
+            found = self.root.is_dir()
+        except PermissionError:
+            raise DataError(f"{self.root}: permission denied: this user may not open it") from None
+        if not found:
             raise DataError(
                 f"data folder not found: {self.root} (expected ROOT/S1/walking_1.txt[.gz] ...; "
                 "see the README, 'Getting Human3.6M')"
@@ -248,6 +277,16 @@ class H36MDataset(RecordingSet):
         self.use_cache = use_cache
         self._digests: dict[RecordingId, str] = {}
         self._warned: set[frozenset] = set()
+        if not self.actions():
+            raise DataError(self._no_recordings())
+
+    def _no_recordings(self) -> str:
+        names = [p.name + ("/" if p.is_dir() else "") for p in _entries(self.root)][:8]
+        held = f"it holds {', '.join(names)}" if names else "it is empty"
+        return (
+            f"{self.root}: no recordings (expected ROOT/S1/walking_1.txt[.gz] ...: folders "
+            f"S{{n}} of files {{action}}_{{1|2}}.txt[.gz]; {held})"
+        )
 
     def __repr__(self) -> str:
         return f"H36MDataset({str(self.root)!r}, subjects={self.subjects})"
@@ -256,8 +295,8 @@ class H36MDataset(RecordingSet):
     def subjects(self) -> list[int]:
         """Subjects with a folder ``S{n}`` under the root."""
         found = []
-        for p in self.root.iterdir():
-            if p.is_dir() and re.fullmatch(r"S\d+", p.name):
+        for p in _entries(self.root):
+            if _SUBJECT_RE.fullmatch(p.name) and p.is_dir():
                 found.append(int(p.name[1:]))
         return sorted(found)
 
@@ -269,9 +308,9 @@ class H36MDataset(RecordingSet):
         for s in subjects:
             folder = self.root / f"S{s}"
             if folder.is_dir():
-                for p in folder.iterdir():
+                for p in _entries(folder):
                     m = _FILE_RE.match(p.name)
-                    if m:
+                    if m and int(m["sub"]) in SUBS:
                         names.add(m["action"])
         known = [a for a in ACTIONS if a in names]
         return known + sorted(names - set(ACTIONS))
@@ -280,7 +319,7 @@ class H36MDataset(RecordingSet):
         """The file of one recording (``.txt`` preferred over ``.txt.gz``), or None."""
         base = self.root / f"S{subject}" / f"{action}_{sub}.txt"
         for p in (base, base.with_name(base.name + ".gz")):
-            if p.is_file():
+            if _is_file(p):
                 return p
         return None
 
@@ -325,7 +364,10 @@ class H36MDataset(RecordingSet):
 
 @dataclass
 class DataCheck:
-    """What a data folder holds: present, missing, unreadable and duplicated recordings."""
+    """What a data folder holds: present, missing, unreadable and duplicated recordings,
+    and ``layout``: what the reader would skip or choose silently (a file named like a
+    subject, a file named like a recording it does not read, a ``.txt`` beside a
+    ``.txt.gz`` of other content)."""
 
     root: Path
     subjects: list[int]
@@ -334,10 +376,11 @@ class DataCheck:
     bad: dict[RecordingId, str] = field(default_factory=dict)  # unreadable: the error
     missing: list[RecordingId] = field(default_factory=list)
     duplicates: list[list[RecordingId]] = field(default_factory=list)
+    layout: list[str] = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
-        return not self.bad and not self.duplicates
+        return not self.bad and not self.duplicates and not self.layout
 
     def cell(self, subject: int, action: str) -> str:
         marks = []
@@ -378,6 +421,7 @@ class DataCheck:
             lines.append(f"unreadable {rid}: {msg}")
         for group in self.duplicates:
             lines.append("byte-identical: " + ", ".join(str(r) for r in group))
+        lines += [f"layout: {msg}" for msg in self.layout]
         return "\n".join(lines)
 
 
@@ -415,4 +459,44 @@ def check_dataset(
     report.duplicates = [
         g for g in by_digest.values() if len(g) > 1 and len({r.subject for r in g}) > 1
     ]
+    report.layout = layout_problems(ds, subjects)
     return report
+
+
+def layout_problems(ds: H36MDataset, subjects: Iterable[int]) -> list[str]:
+    """What the reader skips or chooses without a word, one sentence each."""
+    problems = [
+        f"{p.name}: named like a subject but not a folder S{{n}}; the reader skips it"
+        for p in _entries(ds.root)
+        if _LIKE_SUBJECT_RE.match(p.name) and not (_SUBJECT_RE.fullmatch(p.name) and p.is_dir())
+    ]
+    for s in subjects:
+        folder = ds.root / f"S{s}"
+        if not folder.is_dir():
+            continue
+        for p in _entries(folder):
+            m = _FILE_RE.match(p.name)
+            if m and int(m["sub"]) in SUBS:
+                if p.suffix == ".gz" and _twin_differs(p):
+                    problems.append(
+                        f"S{s}/{p.name[:-3]} and {p.name} differ; the reader reads the .txt "
+                        "and ignores the .txt.gz"
+                    )
+            elif p.name.lower().endswith((".txt", ".txt.gz")):
+                problems.append(
+                    f"S{s}/{p.name}: not read (recordings are named {{action}}_1.txt or "
+                    "{action}_2.txt, lower case, optionally .gz)"
+                )
+    return problems
+
+
+def _twin_differs(gz: Path) -> bool:
+    """True when ``X.txt`` sits beside ``X.txt.gz`` and their texts differ (or one of the
+    two cannot be read, so they cannot be shown to be the same)."""
+    txt = gz.with_name(gz.name[:-3])
+    if not txt.is_file():
+        return False
+    try:
+        return _read_bytes(txt) != _read_bytes(gz)
+    except DataError:
+        return True

@@ -32,6 +32,7 @@ import torch
 from . import __version__, native
 from .config import model_config
 from .errors import ConfigError
+from .outputs import check_output_path, write_text
 from .registry import build_model
 
 LATENCY_FRAMES = 25  # 1 s at 25 Hz
@@ -275,7 +276,11 @@ def run_bench(
         raise ConfigError(
             f"--configs: unknown config {unknown[0]!r}; known: {', '.join(BENCH_CONFIGS)}"
         )
-    dev = torch.device(device)
+    from .train import resolve_device
+
+    if json_path:  # before the minutes of timing, not after
+        check_output_path(json_path, "--json")
+    dev = resolve_device(device)
     env = environment(dev)
     log("scrnn bench: " + ", ".join(f"{k} {v}" for k, v in env.items()))
     report: dict = {"environment": env, "configs": {}}
@@ -294,7 +299,6 @@ def run_bench(
         report["latency_ms_workshop"] = workshop["scrnn"]["latency_ms"]
         report["vs_resgru_workshop"] = workshop["vs_resgru"]
     if json_path:
-        with open(json_path, "w") as f:
-            json.dump(report, f, indent=1)
+        write_text(json_path, json.dumps(report, indent=1), "--json")
         log(f"wrote {json_path}")
     return report

@@ -9,11 +9,17 @@ A checkpoint is a plain dict of tensors, numbers, strings and lists (so that
 
 Writing goes to a temporary file in the same folder, then ``os.replace`` renames it over
 the old one: a run killed at any moment leaves the last good checkpoint intact.
+
+Reading checks every byte before trusting any: ``torch.save`` writes a zip archive with
+a CRC-32 of each part (the pickled index, each tensor's storage), and ``torch.load``
+does not verify them, so damaged tensor bytes would load as wrong weights. The loader
+verifies them first, then that every part the kit writes is there.
 """
 
 from __future__ import annotations
 
 import os
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -24,24 +30,23 @@ from data_tools.normalization import NormStats
 from . import __version__
 from .config import RunConfig
 from .errors import ConfigError
+from .outputs import atomic_output
 
 FORMAT = "scrnn-kit/checkpoint"
 FORMAT_VERSION = 1
 LAST, BEST = "last.pt", "best.pt"
+# the parts every checkpoint holds (make_checkpoint), and those of its nested dicts
+PARTS = ("config", "stats", "model", "optimizer", "step", "rng")
+CONFIG_PARTS = ("model", "train")
+STATS_PARTS = ("mean", "std", "ignored")
+RNG_PARTS = ("numpy", "torch_noise")
 
 
 def atomic_save(obj: Any, path: str | os.PathLike) -> None:
-    """``torch.save`` to ``path`` through a temporary file and a rename."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
+    """``torch.save`` to ``path`` through a temporary file and a rename; a full disk or
+    a folder that cannot be written is a ``ConfigError`` and keeps the old file."""
+    with atomic_output(path) as tmp:
         torch.save(obj, tmp)
-        with open(tmp, "rb") as f:
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
 
 
 def make_checkpoint(
@@ -80,9 +85,58 @@ def resolve(path: str | os.PathLike) -> Path:
     return path
 
 
+def verify_bytes(path: Path) -> None:
+    """Refuse a file whose bytes do not match the CRC-32 checksums stored with them."""
+    try:
+        archive = zipfile.ZipFile(path)
+    except (zipfile.BadZipFile, OSError) as e:
+        raise ConfigError(
+            f"{path}: not a readable checkpoint (not the zip archive that torch.save writes: {e})"
+        ) from None
+    try:
+        with archive:
+            bad = archive.testzip()
+    except Exception as e:  # a damaged header: zipfile, zlib and OS errors alike
+        raise ConfigError(
+            f"{path}: damaged checkpoint ({type(e).__name__}: {e}); {_ADVICE}"
+        ) from None
+    if bad is not None:
+        part = bad.split("/", 1)[-1]  # "<archive>/data/3" -> "data/3"
+        raise ConfigError(
+            f"{path}: damaged checkpoint: the bytes of its part {part!r} do not match the "
+            f"checksum written with them; {_ADVICE}"
+        )
+
+
+_ADVICE = ("the file changed after it was written (a disk fault, a copy cut short); use "
+           "another checkpoint of the run or train again")  # fmt: skip
+
+
+def missing_parts(ckpt: dict) -> list[str]:
+    """The parts a checkpoint of the kit holds and this one lacks, as dotted names."""
+    missing = [k for k in PARTS if k not in ckpt]
+    nested = (("config", CONFIG_PARTS), ("stats", STATS_PARTS))
+    for key, parts in nested:
+        if isinstance(ckpt.get(key), dict):
+            missing += [f"{key}.{p}" for p in parts if p not in ckpt[key]]
+        elif key in ckpt:
+            missing.append(f"{key} (not a dict)")
+    rng = ckpt.get("rng")
+    if "rng" in ckpt:
+        if not isinstance(rng, list) or len(rng) != ckpt.get("world_size", 1):
+            missing.append(f"rng (one state per process, {ckpt.get('world_size', 1)})")
+        else:
+            for i, state in enumerate(rng):
+                have = state if isinstance(state, dict) else {}
+                missing += [f"rng[{i}].{p}" for p in RNG_PARTS if p not in have]
+    return missing
+
+
 def load_checkpoint(path: str | os.PathLike, map_location="cpu") -> dict[str, Any]:
-    """Read and validate a checkpoint (``weights_only=True``: no code is executed)."""
+    """Read and validate a checkpoint (``weights_only=True``: no code is executed): its
+    bytes against their checksums, its format version, every part present."""
     path = resolve(path)
+    verify_bytes(path)
     try:
         ckpt = torch.load(path, map_location=map_location, weights_only=True)
     except Exception as e:  # a damaged file or not a torch file at all
@@ -94,6 +148,12 @@ def load_checkpoint(path: str | os.PathLike, map_location="cpu") -> dict[str, An
             f"{path}: checkpoint format {ckpt.get('format_version')} written by scrnn-kit "
             f"{ckpt.get('library_version')}; this is scrnn-kit {__version__} (format "
             f"{FORMAT_VERSION}); retrain or use the matching version"
+        )
+    missing = missing_parts(ckpt)
+    if missing:
+        raise ConfigError(
+            f"{path}: the checkpoint lacks its part(s) {', '.join(missing)}; it was not "
+            "written whole by scrnn-kit: use another checkpoint of the run or train again"
         )
     ckpt["path"] = str(path)
     return ckpt

@@ -16,6 +16,7 @@ import argparse
 import dataclasses
 import json
 import sys
+import warnings
 from pathlib import Path
 
 from data_tools.errors import DataError
@@ -99,6 +100,22 @@ def cmd_demo(args) -> int:
     return 0
 
 
+def _json_object(text: str, path: str) -> dict:
+    """The JSON object of a ``--config`` file; a syntax error names its line and column."""
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise ConfigError(
+            f"--config {path}, line {e.lineno}, column {e.colno}: not valid JSON ({e.msg})"
+        ) from None
+    if not isinstance(data, dict):
+        raise ConfigError(
+            f'--config {path}: expected a JSON object with "model" and "train", '
+            f"got a {type(data).__name__}"
+        )
+    return data
+
+
 def build_run_config(args):
     from .config import RunConfig, TrainConfig, model_config
 
@@ -109,7 +126,7 @@ def build_run_config(args):
             text = Path(args.config).read_text()
         except OSError as e:
             raise ConfigError(f"--config {args.config}: cannot read ({e})") from None
-        run = RunConfig.from_dict(json.loads(text), where=args.config)
+        run = RunConfig.from_dict(_json_object(text, args.config), where=args.config)
     else:
         run = RunConfig(model_config(args.model or "scrnn"), TrainConfig())
     if run.model.model != "scrnn" and (args.ablation or args.order):
@@ -145,6 +162,7 @@ def build_run_config(args):
 def cmd_train(args) -> int:
     from .checkpoint import LAST, load_checkpoint
     from .config import RunConfig
+    from .outputs import check_output_folder
     from .train import train
 
     if args.resume:
@@ -164,6 +182,7 @@ def cmd_train(args) -> int:
     else:
         run = build_run_config(args)
         run_dir = Path(args.out) if args.out else default_run_dir(run)
+    check_output_folder(run_dir, "--resume" if args.resume else "--out")
     result = train(
         run, run_dir, resume=bool(args.resume), progress=not args.quiet, overwrite=args.overwrite
     )
@@ -185,42 +204,59 @@ def default_run_dir(run) -> Path:
 def _predictor(spec: str, device: str):
     """``zero-velocity`` or a run folder / checkpoint -> (predictor, name, loaded run or None)."""
     from .evaluate import load_run, zero_velocity_predictor
-
-    if spec == "zero-velocity":
-        return zero_velocity_predictor(), "zero-velocity", None
     from .train import resolve_device
 
-    run = load_run(spec, device=resolve_device(device))
-    return run.predictor(resolve_device(device)), run.name, run
+    where = resolve_device(device)  # --device cuda without CUDA is an error for every model
+    if spec == "zero-velocity":
+        return zero_velocity_predictor(), "zero-velocity", None
+    run = load_run(spec, device=where)
+    return run.predictor(where), run.name, run
+
+
+def _output_files(args, flags: tuple[str, ...]) -> dict[str, Path]:
+    """The file flags given (``--json`` ...), each checked before any work is done; two
+    flags naming one file would overwrite each other's output."""
+    from .outputs import check_output_path
+
+    files = {}
+    for flag in flags:
+        value = getattr(args, flag.lstrip("-").replace("-", "_"), None)
+        if value:
+            files[flag] = check_output_path(value, flag)
+    seen: dict[Path, str] = {}
+    for flag, path in files.items():
+        key = path.resolve()
+        if key in seen:
+            raise ConfigError(f"{seen[key]} and {flag} name the same file {path}")
+        seen[key] = flag
+    return files
 
 
 def cmd_evaluate(args) -> int:
     from data_tools.dataset import open_dataset
 
     from .evaluate import evaluate, horizons, paper_comparison, results_json
+    from .outputs import write_text
 
+    files = _output_files(args, ("--json", "--csv", "--markdown"))
+    hz = horizons(args.horizons)
     dataset = open_dataset(args.data)
     predictor, name, _ = _predictor(args.model, args.device)
-    hz = horizons(args.horizons)
     results = evaluate(predictor, dataset, args.subject, args.windows, hz, args.actions, name=name)
-    euler = results["euler"]
-    if args.compare == "paper":
-        print(paper_comparison(euler))
-    else:
-        print(euler.to_markdown())
+    euler, mpjpe = results["euler"], results["mpjpe_mm"]
+    print(paper_comparison(euler) if args.compare == "paper" else euler.to_markdown())
     print()
-    print(results["mpjpe_mm"].to_markdown())
-    if args.json:
-        Path(args.json).write_text(json.dumps(results_json(results), indent=1))
-        print(f"\nwrote {args.json}")
-    if args.csv:
-        Path(args.csv).write_text(euler.to_csv() + results["mpjpe_mm"].to_csv().split("\n", 1)[1])
-        print(f"wrote {args.csv}")
-    if args.markdown:
-        Path(args.markdown).write_text(
-            euler.to_markdown() + "\n\n" + results["mpjpe_mm"].to_markdown() + "\n"
-        )
-        print(f"wrote {args.markdown}")
+    print(mpjpe.to_markdown())
+    texts = {
+        "--json": lambda: json.dumps(results_json(results), indent=1),
+        "--csv": lambda: euler.to_csv() + mpjpe.to_csv().split("\n", 1)[1],
+        "--markdown": lambda: euler.to_markdown() + "\n\n" + mpjpe.to_markdown() + "\n",
+    }
+    if files:
+        print()
+    for flag, path in files.items():
+        write_text(path, texts[flag](), flag)
+        print(f"wrote {path}")
     return 0
 
 
@@ -236,24 +272,57 @@ def _windows_for(args):
     return w.actions[args.action]
 
 
+def _check_horizon(horizon: int) -> None:
+    """Predictions are stored and drawn beside their ground truth: at most the window's."""
+    from data_tools.protocol import FRAME_MS, N_FUTURE
+
+    if not 1 <= horizon <= N_FUTURE:
+        raise ConfigError(
+            f"--horizon {horizon}: choose from 1 to {N_FUTURE} frames (a window holds "
+            f"{N_FUTURE * FRAME_MS} ms of ground truth at 25 Hz)"
+        )
+
+
+def _window_indices(args, aw, most: int | None = None) -> list[int]:
+    """``--window`` as indices into the action's windows (all when not given)."""
+    n = len(aw.observed)
+    idx = list(args.window) if args.window else list(range(n if most is None else 1))
+    if most is not None and len(idx) > most:
+        raise ConfigError(f"--window {','.join(map(str, idx))}: {args.command} draws one "
+                          f"window; give one index from 0 to {n - 1}")  # fmt: skip
+    for i in idx:
+        if not 0 <= i < n:
+            raise ConfigError(
+                f"--window {i}: {aw.action} of S{args.subject} has {n} windows "
+                f"({args.windows}); choose from 0 to {n - 1}"
+            )
+    return idx
+
+
 def cmd_predict(args) -> int:
     import numpy as np
 
+    from .outputs import atomic_output
+
+    out = _output_files(args, ("--out",))["--out"]
+    _check_horizon(args.horizon)
     aw = _windows_for(args)
-    idx = list(args.window) if args.window else list(range(len(aw.observed)))
+    idx = _window_indices(args, aw)
     predictor, name, _ = _predictor(args.model, args.device)
     pred = predictor(aw.observed[idx], args.horizon)
-    np.savez_compressed(
-        args.out,
-        observed=aw.observed[idx],
-        ground_truth=aw.future[idx, : args.horizon],
-        prediction=pred,
-        starts=np.array([aw.starts[i] for i in idx]),
-        model=name,
-        subject=args.subject,
-        action=args.action,
-    )
-    print(f"wrote {args.out}: {len(idx)} window(s) of {args.action}, {args.horizon} frames "
+    with atomic_output(out, "--out") as tmp, open(tmp, "wb") as f:
+        # a file object: numpy would add ".npz" to a name that lacks it
+        np.savez_compressed(
+            f,
+            observed=aw.observed[idx],
+            ground_truth=aw.future[idx, : args.horizon],
+            prediction=pred,
+            starts=np.array([aw.starts[i] for i in idx]),
+            model=name,
+            subject=args.subject,
+            action=args.action,
+        )
+    print(f"wrote {out}: {len(idx)} window(s) of {args.action}, {args.horizon} frames "
           f"ahead (exponential maps, 25 Hz), with the ground truth")  # fmt: skip
     return 0
 
@@ -262,18 +331,23 @@ def cmd_animate(args) -> int:
     import matplotlib
 
     matplotlib.use("Agg")
-    from .viz import animate_prediction
+    from .outputs import atomic_output
+    from .viz import animate_prediction, animation_format
 
+    out = _output_files(args, ("--out",))["--out"]
+    fmt = animation_format(out)
+    _check_horizon(args.horizon)
     aw = _windows_for(args)
-    k = args.window[0] if args.window else 0
+    (k,) = _window_indices(args, aw, most=1)
     predictions = {}
     for spec in args.model:
         predictor, name, _ = _predictor(spec, args.device)
         predictions[name] = predictor(aw.observed[k : k + 1], args.horizon)[0]
-    path = animate_prediction(
-        aw.observed[k], aw.future[k, : args.horizon], predictions, path=args.out
-    )
-    print(f"wrote {path}")
+    with atomic_output(out, "--out", suffix=out.suffix) as tmp:  # the writer reads it
+        animate_prediction(
+            aw.observed[k], aw.future[k, : args.horizon], predictions, path=tmp, fmt=fmt
+        )
+    print(f"wrote {out}")
     return 0
 
 
@@ -286,6 +360,9 @@ def cmd_data(args) -> int:
         return 0 if report.ok else 1
     from data_tools.synthetic import write_dataset
 
+    from .outputs import check_output_folder
+
+    check_output_folder(args.root)
     kwargs = {}
     if args.subjects:
         kwargs["subjects"] = args.subjects
@@ -423,8 +500,24 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _kit_warnings(command: str):
+    """A warning of the kit's own (a repaired log, a duplicated recording) as one line
+    ``scrnn CMD: warning: ...``; other libraries' warnings as Python shows them."""
+    shown = warnings.showwarning
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if category.__module__.split(".")[0] in ("scrnn_lite", "data_tools"):
+            print(f"scrnn {command}: warning: {message}", file=file or sys.stderr)
+        else:
+            shown(message, category, filename, lineno, file, line)
+
+    return show
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    previous = warnings.showwarning
+    warnings.showwarning = _kit_warnings(args.command)
     try:
         return args.func(args)
     except (DataError, ConfigError) as e:
@@ -439,6 +532,8 @@ def main(argv: list[str] | None = None) -> int:
     except BrokenPipeError:  # e.g. `scrnn evaluate ... | head`: the reader left early
         sys.stderr.close()
         return 0
+    finally:
+        warnings.showwarning = previous
 
 
 if __name__ == "__main__":

@@ -35,6 +35,7 @@ from data_tools.dataset import synthetic_dataset
 
 from .config import RunConfig, TrainConfig, model_config
 from .evaluate import evaluate, load_run, results_json, zero_velocity_predictor
+from .outputs import atomic_output, check_output_folder, write_text
 
 DEMO_HIDDEN = 256
 DEMO_ITERATIONS = 400
@@ -55,6 +56,12 @@ def demo_runs(iterations: int, seed: int) -> dict[str, RunConfig]:
     }
 
 
+def save_figure(fig, path: Path, **kwargs) -> None:
+    """``fig.savefig`` as PNG through an atomic write."""
+    with atomic_output(path, "--out") as tmp:
+        fig.savefig(tmp, format="png", dpi=100, **kwargs)
+
+
 def run_demo(out: Path, iterations: int | None = None, seed: int = 0, progress: bool = True):
     """Run the demo into ``out``; returns the Euler results by predictor name."""
     import matplotlib
@@ -71,7 +78,7 @@ def run_demo(out: Path, iterations: int | None = None, seed: int = 0, progress: 
         plot_skeleton_attention,
     )
 
-    out = Path(out)
+    out = check_output_folder(out, "--out")  # before minutes of training, not after
     out.mkdir(parents=True, exist_ok=True)
     iterations = iterations or DEMO_ITERATIONS
     t0 = time.perf_counter()
@@ -105,13 +112,13 @@ def run_demo(out: Path, iterations: int | None = None, seed: int = 0, progress: 
     table = protocol.results_table(euler)
     mpjpe = protocol.results_table({name: r["mpjpe_mm"] for name, r in results.items()}, 1)
     say("\n" + table + "\n\n" + mpjpe)
-    (out / "results.md").write_text(table + "\n\n" + mpjpe + "\n")
-    (out / "results.json").write_text(
-        json.dumps({name: results_json(r) for name, r in results.items()}, indent=1)
-    )
+    write_text(out / "results.md", table + "\n\n" + mpjpe + "\n", "--out")
+    write_text(out / "results.json",
+               json.dumps({name: results_json(r) for name, r in results.items()}, indent=1),
+               "--out")  # fmt: skip
 
     ax = plot_error_curves(euler)
-    ax.figure.savefig(out / "errors.png", dpi=100, bbox_inches="tight")
+    save_figure(ax.figure, out / "errors.png", bbox_inches="tight")
     plt.close(ax.figure)
 
     walking = windows.actions["walking"]
@@ -123,13 +130,14 @@ def run_demo(out: Path, iterations: int | None = None, seed: int = 0, progress: 
     plot_joint_attention(rec.alpha_joint[0].mean(0).numpy(), ax=axes[1])
     plot_gamma(rec.gamma[0].numpy(), ax=axes[2])
     axes[1].set_title("joint attention (mean over the 10 steps)")
-    fig.savefig(out / "attention.png", dpi=100)
+    save_figure(fig, out / "attention.png")
     plt.close(fig)
 
     obs, fut = walking.observed[0], walking.future[0, :25]
     preds = {name: p(obs[None], 25)[0] for name, p in
              [("zero-velocity", zero_velocity_predictor()), *predictors.items()]}  # fmt: skip
-    animate_prediction(obs, fut, preds, path=out / "walking.gif", every=2)
+    with atomic_output(out / "walking.gif", "--out", suffix=".gif") as tmp:
+        animate_prediction(obs, fut, preds, path=tmp, fmt="gif", every=2)
 
     zv = euler["zero-velocity"].actions["walking"][400]
     sc = euler["SC-RNN"].actions["walking"][400]

@@ -9,3 +9,7 @@ class ConfigError(Exception):
 
 class TrainingStopped(Exception):
     """Training stopped on purpose (a NaN or Inf loss); the last good checkpoint is kept."""
+
+
+class RunFileWarning(UserWarning):
+    """A file of a run folder was repaired (a log line cut short by a kill)."""

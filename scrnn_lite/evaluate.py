@@ -47,9 +47,13 @@ def horizons(spec: str | Iterable[int]) -> tuple[int, ...]:
                 f"--horizons {spec!r}: use short, long, all or a list like 80,160,400"
             ) from None
     out = tuple(int(v) for v in spec)
+    reach = protocol.N_FUTURE * protocol.FRAME_MS  # the ground truth of a window, in ms
     for ms in out:
-        if ms % protocol.FRAME_MS or ms < protocol.FRAME_MS:
-            raise ConfigError(f"horizon {ms} ms is not a multiple of 40 ms (25 Hz)")
+        if ms % protocol.FRAME_MS or not protocol.FRAME_MS <= ms <= reach:
+            raise ConfigError(
+                f"--horizons: horizon {ms} ms is not a multiple of 40 ms (25 Hz) from 40 to "
+                f"{reach} (the {protocol.N_FUTURE} frames of ground truth of a window)"
+            )
     return out
 
 

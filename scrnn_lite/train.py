@@ -24,6 +24,7 @@ import math
 import os
 import platform
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -48,9 +49,10 @@ from .checkpoint import (
     make_checkpoint,
 )
 from .config import RunConfig
-from .errors import ConfigError, TrainingStopped
+from .errors import ConfigError, RunFileWarning, TrainingStopped
 from .evaluate import ModelPredictor, evaluate, model_horizons
 from .losses import training_loss
+from .outputs import append_line, atomic_output, check_output_folder, write_text
 from .registry import build_model, is_trainable
 
 # config keys that may change when a run is resumed (more iterations, another device)
@@ -207,6 +209,37 @@ def _set_rng_state(state: dict, np_rng: np.random.Generator, noise_gen: torch.Ge
     noise_gen.set_state(state["torch_noise"])
 
 
+def read_log(path: Path) -> list[dict]:
+    """The rows of a run's ``log.jsonl``.
+
+    A last line cut short (what a kill while it was written leaves) is dropped with a
+    :class:`RunFileWarning`; any other damage is a ``ConfigError`` naming the line, since
+    resuming rewrites the log from these rows."""
+    lines = path.read_bytes().split(b"\n")
+    rows = []
+    for n, raw in enumerate(lines, start=1):
+        if not raw.strip():
+            continue
+        try:
+            row = json.loads(raw.decode("utf-8"))
+            if not isinstance(row, dict) or not isinstance(row.get("step"), int):
+                raise ValueError("a log row is a JSON object with an integer 'step'")
+        except ValueError as e:  # JSONDecodeError and UnicodeDecodeError are ValueErrors
+            if n == len(lines):  # no newline after it: the write was cut short
+                warnings.warn(
+                    f"{path}, line {n}: the last line was cut short (the run was stopped "
+                    "while writing it); it is dropped",
+                    RunFileWarning,
+                    stacklevel=2,
+                )
+                break
+            raise ConfigError(
+                f"{path}, line {n}: damaged ({e}); repair or delete that line, then resume"
+            ) from None
+        rows.append(row)
+    return rows
+
+
 class Trainer:
     """One training run. ``run()`` trains to ``config.train.iterations`` steps."""
 
@@ -221,7 +254,7 @@ class Trainer:
         overwrite: bool = False,
     ):
         self.run_cfg, self.cfg = run, run.train
-        self.run_dir = Path(run_dir)
+        self.run_dir = check_output_folder(run_dir, "run folder")
         self.progress = progress
         self.on_validation = on_validation
         self.device = resolve_device(self.cfg.device)
@@ -265,7 +298,11 @@ class Trainer:
         self.best_val = math.inf
         self.last_val: float | None = None
         self.log_rows: list[dict] = []
-        self._val_windows = None
+        self._val_step: int | None = None  # the step of the last finite validation
+        self._best_step: int | None = None
+        self._last_saved_val: float | None = None  # last.pt's own validation, if any
+        self._bad_val: float | None = None
+        self._val_windows = self._validation_windows()
         if ckpt is not None:
             self._restore(ckpt)
         self.net = self.model
@@ -294,15 +331,20 @@ class Trainer:
     def _restore(self, ckpt: dict) -> None:
         load_model_state(self.model, ckpt)
         if self.optimizer is not None and ckpt["optimizer"] is not None:
-            self.optimizer.load_state_dict(ckpt["optimizer"])
+            try:
+                self.optimizer.load_state_dict(ckpt["optimizer"])
+            except (ValueError, KeyError, RuntimeError) as e:
+                raise ConfigError(
+                    f"{ckpt['path']}: its optimizer part does not fit the optimizer of its "
+                    f"config ({type(e).__name__}: {e})"
+                ) from None
         self.step = int(ckpt["step"])
         self.best_val = float(ckpt.get("best_val_error", math.inf))
         self.last_val = ckpt.get("val_error")
         _set_rng_state(ckpt["rng"][self.dist.rank], self.np_rng, self.noise_gen)
         log = self.run_dir / "log.jsonl"
         if log.is_file():  # keep the log consistent with the checkpoint's step
-            rows = [json.loads(line) for line in log.read_text().splitlines() if line.strip()]
-            self.log_rows = [r for r in rows if r["step"] <= self.step]
+            self.log_rows = [r for r in read_log(log) if r["step"] <= self.step]
 
     def save(self, name: str = LAST) -> None:
         """Write a checkpoint; rank 0 writes.
@@ -311,6 +353,8 @@ class Trainer:
         so a data-parallel run resumes exactly; ``best.pt`` is written by rank 0 alone,
         right after its validation, and is for evaluation.
         """
+        if not all(torch.isfinite(p).all() for p in self.model.parameters()):
+            raise self._stopped(f"the weights became non-finite at step {self.step}")
         own = _rng_state(self.np_rng, self.noise_gen)
         states = self.dist.gather(own) if name == LAST else [own]
         if not self.dist.is_main:
@@ -321,6 +365,36 @@ class Trainer:
             world_size=self.dist.world_size,
         )  # fmt: skip
         atomic_save(ckpt, self.run_dir / name)
+        if name == BEST:
+            self._best_step = self.step
+
+    def _stopped(self, reason: str) -> TrainingStopped:
+        """The stop of a run gone non-finite, naming the checkpoints left to use."""
+        return TrainingStopped(
+            f"{reason}; stopped. {self._checkpoint_note()}; lower learning_rate or set grad_clip"
+        )
+
+    def _checkpoint_note(self) -> str:
+        """last.pt (finite weights: :meth:`save` refuses others) and best.pt (the lowest
+        finite validation), each with its step and its own validation when known."""
+        notes = []
+        last, best = self.run_dir / LAST, self.run_dir / BEST
+        if last.is_file():
+            own = self._last_saved_val
+            val = f", validation {own:.3f} rad" if own is not None else ", not validated"
+            if self.cfg.validation_subject is None:
+                val = ""
+            notes.append(f"The last good checkpoint is {last} (step {self._last_saved_step}{val})")
+        if best.is_file() and not math.isinf(self.best_val):
+            step = self._best_step
+            if step is None:  # a resumed run: best.pt was written before it
+                try:
+                    step = load_checkpoint(best)["step"]
+                except ConfigError:
+                    step = "?"
+            lead = "the best is" if notes else "The best checkpoint is"
+            notes.append(f"{lead} {best} (step {step}, validation {self.best_val:.3f} rad)")
+        return "; ".join(notes) or "no checkpoint was written yet"
 
     # --- one step ------------------------------------------------------------------
 
@@ -365,15 +439,7 @@ class Trainer:
             g["lr"] = learning_rate(self.step, cfg)
         loss, terms = self.loss_on(batch)
         if not self.dist.all_finite(loss.item()):
-            saved = (
-                f"The last good checkpoint is {self.run_dir / LAST} (step {self._last_saved_step})"
-                if (self.run_dir / LAST).is_file()
-                else "no checkpoint was written yet"
-            )
-            raise TrainingStopped(
-                f"the loss became {loss.item()} at step {self.step + 1}; stopped. {saved}; "
-                "lower learning_rate or set grad_clip"
-            )
+            raise self._stopped(f"the loss became {loss.item()} at step {self.step + 1}")
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         grad_norm = None
@@ -393,10 +459,6 @@ class Trainer:
         subject = self.cfg.validation_subject
         if subject is None or not self.dist.is_main:
             return None
-        if self._val_windows is None:
-            self._val_windows = load_windows(
-                self.dataset, subject, self.cfg.actions, self.cfg.validation_windows
-            )
         hz = model_horizons(self.cfg.n_future)
         predictor = ModelPredictor(self.model, self.stats, self.device)
         res = evaluate(predictor, None, horizons_ms=hz, metrics=("euler",),
@@ -407,7 +469,10 @@ class Trainer:
         err = float(np.mean([avg[ms] for ms in hz]))
         row = {"step": self.step, "val_error": err, "val": {str(k): v for k, v in avg.items()}}
         self._log(row)
-        self.last_val = err
+        if not math.isfinite(err):  # the run stops (all processes: _stop_on_bad_validation)
+            self._bad_val = err
+            return None
+        self.last_val, self._val_step = err, self.step
         improved = err < self.best_val
         if improved:
             self.best_val = err
@@ -420,6 +485,31 @@ class Trainer:
             self.on_validation(self.step, err)
         return err if improved else None
 
+    def _validation_windows(self):
+        """The validation windows, cut before the first step: a missing validation
+        subject or a bad file of it shows now, not at the first validation."""
+        subject = self.cfg.validation_subject
+        if subject is None:
+            return None
+        try:
+            w = load_windows(self.dataset, subject, self.cfg.actions, self.cfg.validation_windows)
+        except DataError as e:
+            raise DataError(f"validation_subject {subject}: {e}") from None
+        if not w.actions:
+            action, why = next(iter(w.unscored.items()), ("-", "no actions"))
+            raise DataError(
+                f"validation_subject {subject}: none of its actions can be scored (e.g. "
+                f"{action}: {why}); choose another validation subject, or none"
+            )
+        return w
+
+    def _stop_on_bad_validation(self) -> None:
+        """Every process stops when rank 0's validation was not finite."""
+        bad = self._bad_val
+        if not self.dist.all_finite(0.0 if bad is None else bad):
+            shown = bad if bad is not None else "non-finite"
+            raise self._stopped(f"the validation error became {shown} at step {self.step}")
+
     # --- bookkeeping ---------------------------------------------------------------
 
     def _print(self, msg: str) -> None:
@@ -430,8 +520,7 @@ class Trainer:
 
     def _log(self, row: dict) -> None:
         self.log_rows.append(row)
-        with open(self.run_dir / "log.jsonl", "a") as f:
-            f.write(json.dumps(row) + "\n")
+        append_line(self.run_dir / "log.jsonl", json.dumps(row), "run folder")
 
     def _write_meta(self) -> None:
         meta = {
@@ -447,14 +536,13 @@ class Trainer:
             "parameters": sum(p.numel() for p in self.model.parameters()),
             "training_recordings": len(self.data.sequences),
         }
-        (self.run_dir / "config.json").write_text(self.run_cfg.to_json())
-        (self.run_dir / "meta.json").write_text(json.dumps(meta, indent=1))
-        (self.run_dir / "stats.json").write_text(json.dumps(self.stats.to_dict()))
+        write_text(self.run_dir / "config.json", self.run_cfg.to_json(), "run folder")
+        write_text(self.run_dir / "meta.json", json.dumps(meta, indent=1), "run folder")
+        write_text(self.run_dir / "stats.json", json.dumps(self.stats.to_dict()), "run folder")
 
     def _rewrite_log(self) -> None:
-        with open(self.run_dir / "log.jsonl", "w") as f:
-            for row in self.log_rows:
-                f.write(json.dumps(row) + "\n")
+        text = "".join(json.dumps(row) + "\n" for row in self.log_rows)
+        write_text(self.run_dir / "log.jsonl", text, "run folder")
 
     def _finish(self) -> None:
         if self.last_val is not None:
@@ -463,7 +551,7 @@ class Trainer:
             last_val_row = next((r for r in reversed(self.log_rows) if "val" in r), None)
             if last_val_row:
                 metrics["val"] = last_val_row["val"]
-            (self.run_dir / "metrics.json").write_text(json.dumps(metrics, indent=1))
+            write_text(self.run_dir / "metrics.json", json.dumps(metrics, indent=1), "run folder")
         rows = [r for r in self.log_rows if "loss" in r or "val_error" in r]
         if rows:
             import matplotlib
@@ -472,7 +560,8 @@ class Trainer:
             from .viz import plot_loss_curves
 
             ax = plot_loss_curves(rows)
-            ax.figure.savefig(self.run_dir / "loss.png", dpi=100, bbox_inches="tight")
+            with atomic_output(self.run_dir / "loss.png", "run folder") as tmp:
+                ax.figure.savefig(tmp, format="png", dpi=100, bbox_inches="tight")
             import matplotlib.pyplot as plt
 
             plt.close(ax.figure)
@@ -522,11 +611,13 @@ class Trainer:
                 done = self.step == cfg.iterations
                 if self.step % cfg.validate_every == 0 or done:
                     improved = self.validate()
+                    self._stop_on_bad_validation()
                     if improved is not None:
                         self.save(BEST)
                 if self.step % cfg.checkpoint_every == 0 or done:
                     self.save(LAST)
                     self._last_saved_step = self.step
+                    self._last_saved_val = self.last_val if self._val_step == self.step else None
         finally:
             if bar is not None:
                 bar.close()

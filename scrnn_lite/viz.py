@@ -229,12 +229,24 @@ def _timeline(n_total: int, every: int, max_frames: int | None) -> np.ndarray:
     return np.arange(0, n_total, step)
 
 
-def _animation_format(path, fmt: str | None) -> str:
+# the files an animation can be written to: extension -> format
+ANIMATION_FORMATS = {".gif": "gif", ".html": "html", ".htm": "html"}
+
+
+def animation_format(path, fmt: str | None = None) -> str:
+    """The format of a clip: ``fmt`` if given, else from the extension of ``path``
+    (:data:`ANIMATION_FORMATS`), "html" without a path. Another extension is an error
+    listing the supported ones."""
     if fmt is None:
         if path is None:
             return "html"
         suffix = os.path.splitext(os.fspath(path))[1].lower()
-        return "html" if suffix in (".html", ".htm") else "gif"
+        if suffix not in ANIMATION_FORMATS:
+            given = f"{suffix} is not an animation format" if suffix else "no extension"
+            raise DataError(
+                f"{os.fspath(path)}: {given}; supported: {', '.join(ANIMATION_FORMATS)}"
+            )
+        return ANIMATION_FORMATS[suffix]
     if fmt not in ("gif", "html"):
         raise DataError(f"fmt: expected 'gif' or 'html', got {fmt!r}")
     return fmt
@@ -332,7 +344,7 @@ def animate_prediction(
                 f"predicted {name!r}: {len(pred)} frames, ground_truth has {len(truth)}; "
                 "they are drawn side by side frame by frame"
             )
-    fmt = _animation_format(path, fmt)
+    fmt = animation_format(path, fmt)
     n_obs = len(obs)
     picked = _timeline(n_obs + len(truth), every, max_frames)
     step = int(picked[1] - picked[0]) if len(picked) > 1 else every

@@ -76,8 +76,9 @@ def test_an_interrupted_write_keeps_the_previous_checkpoint(run_dir, tmp_path, m
     monkeypatch.setattr(checkpoint.torch, "save", save_half_then_fail)
     ckpt = load_checkpoint(folder / LAST)
     ckpt["step"] = 99
-    with pytest.raises(OSError, match="No space left"):
+    with pytest.raises(ConfigError) as err:  # one plain line naming the file
         atomic_save(ckpt, folder / LAST)
+    assert str(err.value) == f"{folder / LAST}: the disk is full (no space left on device)"
     monkeypatch.undo()
 
     assert (folder / LAST).read_bytes() == before

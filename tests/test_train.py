@@ -209,7 +209,13 @@ def test_a_nan_loss_stops_training_and_keeps_the_last_good_checkpoint(
         train(tiny_run(), tmp_path, progress=False, dataset=dataset)
     msg = str(err.value)
     assert "nan at step 5" in msg
-    assert f"{tmp_path / LAST} (step 3)" in msg
+    # both checkpoints named with their step and their own (finite) validation
+    val3 = next(r["val_error"] for r in log_rows(tmp_path) if "val_error" in r)
+    assert (
+        f"The last good checkpoint is {tmp_path / LAST} (step 3, validation {val3:.3f} rad); "
+        f"the best is {tmp_path / BEST} (step 3, validation {val3:.3f} rad)"
+    ) in msg
+    assert math.isfinite(val3)
     assert "\n" not in msg
 
     ckpt = load_checkpoint(tmp_path / LAST)
@@ -227,7 +233,8 @@ def test_exploding_weights_stop_at_the_first_non_finite_loss(dataset, tmp_path):
         train(run, tmp_path, progress=False, dataset=dataset)
     step = load_checkpoint(tmp_path / LAST)["step"]
     assert f"at step {step + 1};" in str(err.value)
-    assert f"(step {step})" in str(err.value)
+    # step 1 was checkpointed but not validated (validation every 3 steps): said so
+    assert f"{tmp_path / LAST} (step {step}, not validated)" in str(err.value)
     ckpt = load_checkpoint(tmp_path / LAST)
     assert all(torch.isfinite(v).all() for v in params(ckpt["model"]).values())
 
