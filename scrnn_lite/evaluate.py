@@ -49,10 +49,12 @@ def horizons(spec: str | Iterable[int]) -> tuple[int, ...]:
     out = tuple(int(v) for v in spec)
     reach = protocol.N_FUTURE * protocol.FRAME_MS  # the ground truth of a window, in ms
     for ms in out:
-        if ms % protocol.FRAME_MS or not protocol.FRAME_MS <= ms <= reach:
+        if ms % protocol.FRAME_MS or ms < protocol.FRAME_MS:
+            raise ConfigError(f"--horizons: horizon {ms} ms is not a multiple of 40 ms (25 Hz)")
+        if ms > reach:
             raise ConfigError(
-                f"--horizons: horizon {ms} ms is not a multiple of 40 ms (25 Hz) from 40 to "
-                f"{reach} (the {protocol.N_FUTURE} frames of ground truth of a window)"
+                f"--horizons: horizon {ms} ms is past the {reach} ms of ground truth of a "
+                f"window ({protocol.N_FUTURE} frames); choose horizons from 40 to {reach} ms"
             )
     return out
 

@@ -137,6 +137,8 @@ def _free_bytes(folder: Path) -> int | None:
         st = os.statvfs(folder)
     except OSError:
         return None
+    if st.f_blocks == 0:  # a pseudo file system (/proc, /sys) has no blocks to count
+        return None
     blocks = st.f_bfree if os.geteuid() == 0 else st.f_bavail
     return blocks * st.f_frsize
 

@@ -3,6 +3,7 @@ small recording files written on the fly."""
 
 from __future__ import annotations
 
+import errno
 import gzip
 import os
 from pathlib import Path
@@ -90,3 +91,45 @@ def write_file():
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(20240611)
+
+
+@pytest.fixture
+def deny_access(monkeypatch):
+    """``deny_access(folder)``: a folder this user may neither list nor enter (mode 000).
+
+    Root may read anything (CI runs the tests as root), so there the refusal is
+    simulated as the system gives it to any other user: ``os.listdir`` of the folder and
+    ``os.stat`` of anything inside it raise ``PermissionError``. As another user the
+    folder's mode is really set to 000 (and restored afterwards)."""
+    restore: list[tuple[Path, int]] = []
+    denied: list[Path] = []
+
+    def inside(p, including_self: bool) -> bool:
+        if not isinstance(p, str | bytes | os.PathLike):
+            return False  # a file descriptor
+        path = Path(os.fsdecode(p)).absolute()
+        return any(d in path.parents or (including_self and path == d) for d in denied)
+
+    def guard(real, including_self: bool):
+        def call(p, *args, **kwargs):
+            if inside(p, including_self):
+                raise PermissionError(errno.EACCES, "Permission denied", os.fsdecode(p))
+            return real(p, *args, **kwargs)
+
+        return call
+
+    def deny(folder) -> None:
+        folder = Path(folder).absolute()
+        if os.geteuid() != 0:
+            restore.append((folder, folder.stat().st_mode))
+            folder.chmod(0)
+            return
+        if not denied:
+            monkeypatch.setattr(os, "listdir", guard(os.listdir, including_self=True))
+            monkeypatch.setattr(os, "scandir", guard(os.scandir, including_self=True))
+            monkeypatch.setattr(os, "stat", guard(os.stat, including_self=False))
+        denied.append(folder)
+
+    yield deny
+    for folder, mode in restore:
+        folder.chmod(mode)

@@ -3,6 +3,8 @@ version and config checks, and run-folder resolution."""
 
 from __future__ import annotations
 
+import re
+
 import pytest
 import torch
 
@@ -229,3 +231,119 @@ def test_weights_that_do_not_fit_the_model_are_a_config_error(run_dir):
     bigger = build_model(tiny_run(hidden_size=32).model, used_dims)
     with pytest.raises(ConfigError, match="weights do not fit the model built from its config"):
         load_model_state(bigger, ckpt)
+
+
+# --- damaged files -------------------------------------------------------------------
+
+
+def flip_bytes(data: bytes, n: int, lo: int, hi: int, seed: int = 0) -> bytes:
+    """``n`` bytes inverted at random offsets in ``data[lo:hi]``."""
+    import numpy as np
+
+    out = bytearray(data)
+    for i in np.random.default_rng(seed).integers(lo, hi, n):
+        out[i] ^= 0xFF
+    return bytes(out)
+
+
+def largest_storage(path) -> tuple[str, int, int]:
+    """The largest tensor storage of a checkpoint: its record name and byte span."""
+    import struct
+    import zipfile
+
+    with zipfile.ZipFile(path) as z:
+        info = max((i for i in z.infolist() if "/data/" in i.filename), key=lambda i: i.file_size)
+    raw = path.read_bytes()
+    name_len, extra_len = struct.unpack(
+        "<HH", raw[info.header_offset + 26 : info.header_offset + 30]
+    )
+    start = info.header_offset + 30 + name_len + extra_len
+    return info.filename.split("/", 1)[1], start, start + info.file_size
+
+
+def all_tensors(obj) -> list[torch.Tensor]:
+    """Every tensor in a nested checkpoint, in a fixed order."""
+    if torch.is_tensor(obj):
+        return [obj]
+    if isinstance(obj, dict):
+        return [t for k in sorted(obj, key=str) for t in all_tensors(obj[k])]
+    if isinstance(obj, list | tuple):
+        return [t for v in obj for t in all_tensors(v)]
+    return []
+
+
+def test_flipped_tensor_bytes_are_refused_naming_the_part(run_dir, tmp_path):
+    good = (run_dir / LAST).read_bytes()
+    part, lo, hi = largest_storage(run_dir / LAST)
+    path = tmp_path / LAST
+    path.write_bytes(flip_bytes(good, min(2000, (hi - lo) // 2), lo, hi))
+    # torch.load alone does not notice: the damaged weights load (the test has teeth)
+    loaded = all_tensors(torch.load(path, weights_only=True))
+    want = all_tensors(torch.load(run_dir / LAST, weights_only=True))
+    assert len(loaded) == len(want)
+    assert sum(not torch.equal(a, b) for a, b in zip(loaded, want)) == 1
+    with pytest.raises(ConfigError) as err:
+        load_checkpoint(path)
+    msg = str(err.value)
+    assert msg.startswith(f"{path}: damaged checkpoint: the bytes of its part {part!r} do not ")
+    assert "match the checksum written with them" in msg
+    assert path.read_bytes() != good  # nothing was "repaired" behind the user's back
+
+
+@pytest.mark.parametrize("where", ["start", "end"])
+def test_damaged_zip_headers_are_refused(run_dir, tmp_path, where):
+    good = (run_dir / LAST).read_bytes()
+    path = tmp_path / LAST
+    lo, hi = (0, 40) if where == "start" else (len(good) - 40, len(good))
+    path.write_bytes(flip_bytes(good, 20, lo, hi))
+    with pytest.raises(ConfigError) as err:
+        load_checkpoint(path)
+    assert str(err.value).startswith(f"{path}: ")
+    assert "damaged checkpoint" in str(err.value) or "not a readable checkpoint" in str(err.value)
+
+
+def test_a_checkpoint_cut_short_is_refused(run_dir, tmp_path):
+    path = tmp_path / LAST
+    path.write_bytes((run_dir / LAST).read_bytes()[:-100])
+    with pytest.raises(ConfigError, match=f"^{path}: not a readable checkpoint"):
+        load_checkpoint(path)
+
+
+@pytest.mark.parametrize(
+    "part", ["config", "stats", "model", "optimizer", "step", "rng", "config.model",
+             "config.train", "stats.mean", "stats.ignored", "rng[0].numpy",
+             "rng[0].torch_noise"],
+)  # fmt: skip
+def test_a_checkpoint_missing_a_part_names_the_part(run_dir, tmp_path, part):
+    ckpt = torch.load(run_dir / LAST, weights_only=True)
+    holder, key = ckpt, part
+    if "." in part:
+        head, key = part.split(".")
+        holder = ckpt["rng"][0] if head == "rng[0]" else ckpt[head]
+    del holder[key]
+    path = tmp_path / "cut.pt"
+    torch.save(ckpt, path)
+    with pytest.raises(ConfigError) as err:
+        load_checkpoint(path)
+    assert str(err.value) == (
+        f"{path}: the checkpoint lacks its part(s) {part}; it was not written whole by "
+        "scrnn-kit: use another checkpoint of the run or train again"
+    )
+
+
+def test_a_random_state_per_process_is_checked(run_dir, tmp_path):
+    ckpt = torch.load(run_dir / LAST, weights_only=True)
+    ckpt["world_size"] = 2  # two processes wrote it, one state is there
+    path = tmp_path / "cut.pt"
+    torch.save(ckpt, path)
+    with pytest.raises(
+        ConfigError, match=re.escape("lacks its part(s) rng (one state per process, 2)")
+    ):
+        load_checkpoint(path)
+
+
+def test_atomic_save_into_a_folder_that_is_gone_is_a_clear_error(tmp_path):
+    with pytest.raises(ConfigError) as err:
+        atomic_save({"a": 1}, tmp_path / "gone" / LAST)
+    gone = tmp_path / "gone"
+    assert str(err.value) == f"{gone / LAST}: the folder {gone} does not exist; create it first"

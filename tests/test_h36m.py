@@ -372,6 +372,65 @@ def test_check_dataset_of_a_clean_folder_is_ok(tmp_path, rng):
     assert report.missing == [RecordingId(1, "walking", 2)]
 
 
+# --- unreadable folders and the folder's layout ------------------------------------------
+
+
+@pytest.mark.parametrize("which", ["root", "subject"])
+def test_a_folder_that_may_not_be_read_is_an_error_naming_it(tmp_path, rng, deny_access,
+                                                             which):  # fmt: skip
+    write_recording(tmp_path / "S1" / "walking_1.txt", make_frames(rng, 3))
+    write_recording(tmp_path / "S6" / "walking_1.txt", make_frames(rng, 3))
+    folder = tmp_path if which == "root" else tmp_path / "S6"
+    deny_access(folder)
+    for action in (lambda: H36MDataset(tmp_path), lambda: check_dataset(tmp_path)):
+        with pytest.raises(DataError) as err:
+            action()
+        assert str(err.value).startswith(f"{folder}: permission denied: this user may not")
+
+
+def test_a_folder_without_recordings_is_an_error_saying_what_it_holds(tmp_path):
+    with pytest.raises(DataError) as err:
+        H36MDataset(tmp_path)
+    assert str(err.value).startswith(f"{tmp_path}: no recordings (expected ROOT/S1/")
+    assert str(err.value).endswith("it is empty)")
+    (tmp_path / "S1").mkdir()
+    (tmp_path / "S1" / "Walking 1.txt").write_text("1,2,3\n")
+    (tmp_path / "readme.md").write_text("x")
+    for action in (lambda: H36MDataset(tmp_path), lambda: check_dataset(tmp_path)):
+        with pytest.raises(DataError, match=re.escape("it holds S1/, readme.md)")):
+            action()
+
+
+def test_data_check_reports_what_the_reader_skips_or_chooses_silently(tmp_path, rng):
+    frames = make_frames(rng, 4)
+    write_recording(tmp_path / "S1" / "walking_1.txt", frames)
+    write_recording(tmp_path / "S1" / "walking_1.txt.gz", frames + 1.0)  # another recording
+    write_recording(tmp_path / "S1" / "walking_2.txt", frames)
+    write_recording(tmp_path / "S1" / "walking_2.txt.gz", frames)  # the same text: fine
+    write_recording(tmp_path / "S1" / "walking_3.txt", frames)  # sub 3 is no recording
+    write_recording(tmp_path / "S1" / "Eating_1.txt", frames)  # upper case is not read
+    (tmp_path / "S1" / "notes.md").write_text("mine")  # not named like a recording: quiet
+    (tmp_path / "S5").write_text("a file where a folder should be")
+    write_recording(tmp_path / "s6" / "walking_1.txt", frames)  # lower-case s
+    (tmp_path / "S7.zip").write_bytes(b"PK")
+    report = check_dataset(tmp_path, actions=["walking"])
+    assert report.layout == [
+        "S5: named like a subject but not a folder S{n}; the reader skips it",
+        "S7.zip: named like a subject but not a folder S{n}; the reader skips it",
+        "s6: named like a subject but not a folder S{n}; the reader skips it",
+        "S1/Eating_1.txt: not read (recordings are named {action}_1.txt or {action}_2.txt, "
+        "lower case, optionally .gz)",
+        "S1/walking_1.txt and walking_1.txt.gz differ; the reader reads the .txt and ignores "
+        "the .txt.gz",
+        "S1/walking_3.txt: not read (recordings are named {action}_1.txt or "
+        "{action}_2.txt, lower case, optionally .gz)",
+    ]
+    assert not report.ok and not report.bad and not report.duplicates
+    md = report.to_markdown()
+    assert all(f"layout: {line}" in md for line in report.layout)
+    assert report.frames == {RecordingId(1, "walking", 1): 4, RecordingId(1, "walking", 2): 4}
+
+
 # --- the parse cache --------------------------------------------------------------------
 
 
