@@ -546,7 +546,8 @@ class Trainer:
 
     def _finish(self) -> None:
         if self.last_val is not None:
-            metrics = {"step": self.step, "val_error": self.last_val,
+            step = self._val_step if self._val_step is not None else self.step  # the validation's
+            metrics = {"step": step, "val_error": self.last_val,
                        "best_val_error": self.best_val}  # fmt: skip
             last_val_row = next((r for r in reversed(self.log_rows) if "val" in r), None)
             if last_val_row:

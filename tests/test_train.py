@@ -18,6 +18,7 @@ import torch
 
 from data_tools import protocol
 from data_tools.dataset import open_dataset
+from data_tools.errors import DataError
 from data_tools.h36m import ACTIONS
 from scrnn_lite import __version__
 from scrnn_lite.checkpoint import BEST, LAST, load_checkpoint
@@ -248,6 +249,182 @@ def test_a_nan_before_any_checkpoint_says_none_was_written(dataset, tmp_path, mo
     assert "at step 1" in str(err.value)
     assert "no checkpoint was written yet" in str(err.value)
     assert not (tmp_path / LAST).exists()
+
+
+def test_a_non_finite_validation_stops_naming_the_checkpoints_with_finite_ones(
+    dataset, tmp_path, monkeypatch
+):
+    import scrnn_lite.train as train_module
+
+    real_evaluate, calls = train_module.evaluate, []
+
+    def nan_at_the_second_validation(*args, **kwargs):
+        results = real_evaluate(*args, **kwargs)
+        calls.append(1)
+        if len(calls) == 2:  # step 6
+            for errors in results["euler"].actions.values():
+                errors.update({ms: math.nan for ms in errors})
+        return results
+
+    monkeypatch.setattr(train_module, "evaluate", nan_at_the_second_validation)
+    with pytest.raises(TrainingStopped) as err:
+        train(tiny_run("resgru"), tmp_path, progress=False, dataset=dataset)
+    val3 = next(r["val_error"] for r in log_rows(tmp_path) if r["step"] == 3 and "val" in r)
+    assert str(err.value) == (
+        f"the validation error became nan at step 6; stopped. The last good checkpoint is "
+        f"{tmp_path / LAST} (step 3, validation {val3:.3f} rad); the best is {tmp_path / BEST} "
+        f"(step 3, validation {val3:.3f} rad); lower learning_rate or set grad_clip"
+    )
+    # the checkpoints are those named, their validations finite; metrics.json says step 3
+    assert load_checkpoint(tmp_path / LAST)["step"] == load_checkpoint(tmp_path / BEST)["step"] == 3
+    assert math.isfinite(load_checkpoint(tmp_path / BEST)["val_error"])
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["step"] == 3 and metrics["val_error"] == val3
+
+
+def test_non_finite_weights_are_never_checkpointed(dataset, tmp_path, monkeypatch):
+    real_step = Trainer.train_step
+
+    def inf_weights_after_step_2(self):
+        out = real_step(self)
+        if self.step == 2:
+            with torch.no_grad():
+                next(self.model.parameters()).fill_(math.inf)
+        return out
+
+    monkeypatch.setattr(Trainer, "train_step", inf_weights_after_step_2)
+    run = tiny_run("resgru", validation_subject=None, checkpoint_every=1)
+    with pytest.raises(TrainingStopped) as err:
+        train(run, tmp_path, progress=False, dataset=dataset)
+    assert str(err.value).startswith(
+        f"the weights became non-finite at step 2; stopped. The last good checkpoint is "
+        f"{tmp_path / LAST} (step 1); "
+    )
+    ckpt = load_checkpoint(tmp_path / LAST)
+    assert ckpt["step"] == 1
+    assert all(torch.isfinite(v).all() for v in params(ckpt["model"]).values())
+
+
+# --- damaged run files ---------------------------------------------------------------
+
+
+def test_a_log_line_cut_short_by_a_kill_is_dropped_with_a_warning(straight, three_steps,
+                                                                  dataset, tmp_path):  # fmt: skip
+    from scrnn_lite.errors import RunFileWarning
+
+    run_dir = tmp_path / "run"
+    shutil.copytree(three_steps["resgru-adam"], run_dir)
+    log = run_dir / "log.jsonl"
+    n_lines = len(log.read_text().splitlines())
+    with open(log, "a") as f:  # a kill in the middle of writing step 4's row
+        f.write('{"step": 4, "loss": 0.71, "mse"')
+    with pytest.warns(RunFileWarning) as caught:
+        train(tiny_run("resgru", **ADAM), run_dir, resume=True, progress=False, dataset=dataset)
+    assert [str(w.message) for w in caught] == [
+        f"{log}, line {n_lines + 1}: the last line was cut short (the run was stopped while "
+        "writing it); it is dropped"
+    ]
+    # nothing else lost: the resumed run's log and weights are the uninterrupted run's
+    want = straight["resgru-adam"]
+    assert without_time(log_rows(run_dir)) == without_time(log_rows(want))
+    assert_same_params(params(load_checkpoint(run_dir / LAST)["model"]),
+                       params(load_checkpoint(want / LAST)["model"]))  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "line, why",
+    [
+        ('{"step": 2, "loss": 0.5', "Expecting ',' delimiter"),
+        ('{"loss": 0.5}', "a log row is a JSON object with an integer 'step'"),
+        ("[2, 0.5]", "a log row is a JSON object with an integer 'step'"),
+    ],
+)
+def test_other_damage_to_the_log_is_an_error_naming_the_line(three_steps, dataset, tmp_path,
+                                                             line, why):  # fmt: skip
+    run_dir = tmp_path / "run"
+    shutil.copytree(three_steps["resgru-adam"], run_dir)
+    log = run_dir / "log.jsonl"
+    lines = log.read_text().splitlines(keepends=True)
+    lines[1] = line + "\n"  # a complete line (it ends in a newline), but not a row
+    log.write_text("".join(lines))
+    before = {p.name: p.read_bytes() for p in run_dir.iterdir()}
+    with pytest.raises(ConfigError) as err:
+        train(tiny_run("resgru", **ADAM), run_dir, resume=True, progress=False, dataset=dataset)
+    assert str(err.value).startswith(f"{log}, line 2: damaged (")
+    assert why in str(err.value)
+    assert str(err.value).endswith("); repair or delete that line, then resume")
+    assert {p.name: p.read_bytes() for p in run_dir.iterdir()} == before  # nothing touched
+
+
+def test_an_optimizer_part_that_does_not_fit_is_a_config_error(three_steps, dataset, tmp_path):
+    run_dir = tmp_path / "run"
+    shutil.copytree(three_steps["resgru-adam"], run_dir)
+    ckpt = torch.load(run_dir / LAST, weights_only=True)
+    ckpt["optimizer"]["param_groups"] = []
+    torch.save(ckpt, run_dir / LAST)
+    with pytest.raises(ConfigError) as err:
+        train(tiny_run("resgru", **ADAM), run_dir, resume=True, progress=False, dataset=dataset)
+    assert str(err.value).startswith(
+        f"{run_dir / LAST}: its optimizer part does not fit the optimizer of its config ("
+    )
+
+
+# --- what only the first validation would show, checked before the first step --------
+
+
+def test_a_missing_validation_subject_is_an_error_before_any_step(dataset, tmp_path):
+    with pytest.raises(DataError) as err:
+        train(tiny_run(validation_subject=3), tmp_path / "run", progress=False, dataset=dataset)
+    assert str(err.value) == (
+        "validation_subject 3: synthetic(seed=0): no folder S3 (subjects present: "
+        "[1, 5, 6, 7, 8, 9, 11])"
+    )
+    assert not (tmp_path / "run").exists()  # refused before the run folder was made
+
+
+def test_a_bad_validation_file_is_an_error_before_any_step(tmp_path):
+    from data_tools.synthetic import write_dataset
+
+    root = write_dataset(tmp_path / "data", subjects=(1, 11), actions=("walking",))
+    bad = root / "S11" / "walking_2.txt"
+    lines = bad.read_text().splitlines(keepends=True)
+    lines[6] = "0.1,0.2\n"
+    bad.write_text("".join(lines))
+    run = tiny_run(data=str(root), training_subjects=(1,), actions=("walking",))
+    with pytest.raises(DataError) as err:
+        train(run, tmp_path / "run", progress=False)
+    assert str(err.value).startswith(f"validation_subject 11: {bad}, line 7: line has 2 values")
+    assert not (tmp_path / "run").exists()
+
+
+def test_a_validation_subject_without_a_scorable_action_is_an_error(tmp_path):
+    from data_tools.dataset import MemoryDataset
+    from data_tools.synthetic import generate
+
+    recordings = generate(0, subjects=(1,), actions=("walking",))
+    recordings.update(generate(0, subjects=(11,), actions=("walking",), n_frames=300))
+    with pytest.raises(DataError) as err:
+        train(tiny_run(training_subjects=(1,), actions=("walking",)), tmp_path / "run",
+              progress=False, dataset=MemoryDataset(recordings))  # fmt: skip
+    assert str(err.value) == (
+        "validation_subject 11: none of its actions can be scored (e.g. walking: sub-sequence "
+        "1 has 150 frames at 25 Hz; a protocol window needs more than 166); choose another "
+        "validation subject, or none"
+    )
+
+
+def test_a_run_folder_that_cannot_be_made_is_refused_before_any_work(dataset, tmp_path):
+    afile = tmp_path / "afile"
+    afile.write_text("mine")
+    cases = [
+        (afile, "is a file, not a folder"),
+        (afile / "run", f"cannot be created: {afile} is a file, not a folder"),
+    ]
+    for run_dir, why in cases:
+        with pytest.raises(ConfigError) as err:
+            train(tiny_run(), run_dir, progress=False, dataset=dataset)
+        assert str(err.value) == f"run folder {run_dir}: {why}"
+    assert afile.read_text() == "mine"
 
 
 # --- the run folder ------------------------------------------------------------------
