@@ -435,3 +435,167 @@ def test_config_file_and_model_flag_together_are_refused(capsys, trained, tmp_pa
     code, _, err = run_cli(capsys, "train", "--config", trained / "config.json", "--model",
                            "resgru", "--out", tmp_path / "x", "--quiet")  # fmt: skip
     assert code == 2 and "--config" in assert_one_line_error(err, "train")
+
+
+# --- bad invocations: one line, exit 2, nothing of the user's touched -------------------
+
+ZV = ["--model", "zero-velocity", "--data", "synthetic"]
+NO_ROOM = "the disk is full (no space left on device)"
+
+# (argv with {tmp} for the test's folder, a part of the one-line message)
+BAD_INVOCATIONS = [
+    # output destinations
+    (["evaluate", *ZV, "--json", "{tmp}"], "--json {tmp}: is a folder; give a file name"),
+    (["evaluate", *ZV, "--csv", "{tmp}/gone/x.csv"],
+     "--csv {tmp}/gone/x.csv: the folder {tmp}/gone does not exist; create it first"),
+    (["evaluate", *ZV, "--markdown", "{tmp}/afile/x.md"],
+     "--markdown {tmp}/afile/x.md: {tmp}/afile is not a folder"),
+    (["evaluate", *ZV, "--json", "{tmp}/mine.json", "--csv", "{tmp}/mine.json"],
+     "--json and --csv name the same file {tmp}/mine.json"),
+    (["predict", *ZV, "--out", "{tmp}"], "--out {tmp}: is a folder"),
+    (["animate", *ZV, "--out", "{tmp}/gone/x.gif"], "the folder {tmp}/gone does not exist"),
+    (["bench", "--json", "{tmp}/gone/b.json"], "--json {tmp}/gone/b.json: the folder"),
+    (["train", "--data", "synthetic", "--quiet", "--out", "{tmp}/afile"],
+     "--out {tmp}/afile: is a file, not a folder"),
+    (["data", "synth", "{tmp}/afile"], "{tmp}/afile: is a file, not a folder"),
+    (["demo", "--out", "{tmp}/afile/demo"],
+     "--out {tmp}/afile/demo: cannot be created: {tmp}/afile is a file, not a folder"),
+    # indices and horizons
+    (["evaluate", *ZV, "--horizons", "80,4040"],
+     "--horizons: horizon 4040 ms is past the 4000 ms of ground truth of a window"),
+    (["predict", *ZV, "--window", "99", "--out", "{tmp}/p.npz"],
+     "--window 99: walking of S5 has 8 windows (srnn8); choose from 0 to 7"),
+    (["predict", *ZV, "--window", "0,-1", "--out", "{tmp}/p.npz"], "--window -1: walking of S5"),
+    (["predict", *ZV, "--horizon", "0", "--out", "{tmp}/p.npz"],
+     "--horizon 0: choose from 1 to 100 frames (a window holds 4000 ms of ground truth"),
+    (["predict", *ZV, "--horizon", "101", "--out", "{tmp}/p.npz"], "--horizon 101: choose from"),
+    (["animate", *ZV, "--window", "8", "--out", "{tmp}/x.gif"], "--window 8: walking of S5"),
+    (["animate", *ZV, "--window", "0,1", "--out", "{tmp}/x.gif"],
+     "--window 0,1: animate draws one window; give one index from 0 to 7"),
+    (["animate", *ZV, "--horizon", "101", "--out", "{tmp}/x.gif"], "--horizon 101: choose"),
+    # formats
+    (["animate", *ZV, "--out", "{tmp}/x.mp4"],
+     "{tmp}/x.mp4: .mp4 is not an animation format; supported: .gif, .html, .htm"),
+    (["animate", *ZV, "--out", "{tmp}/x"], "{tmp}/x: no extension; supported: .gif, .html"),
+    (["train", "--config", "{tmp}/bad.json", "--out", "{tmp}/run"],
+     "--config {tmp}/bad.json, line 3, column 3: not valid JSON (Expecting property name"),
+    (["train", "--config", "{tmp}/list.json", "--out", "{tmp}/run"],
+     '--config {tmp}/list.json: expected a JSON object with "model" and "train", got a list'),
+    # data folders
+    (["data", "check", "{tmp}/empty"], "{tmp}/empty: no recordings (expected ROOT/S1/"),
+    (["evaluate", "--model", "zero-velocity", "--data", "{tmp}/empty"], "no recordings"),
+]  # fmt: skip
+
+
+def user_folder(tmp_path: Path) -> Path:
+    """A folder of the user's: files the bad invocations must leave as they are."""
+    (tmp_path / "afile").write_text("mine")
+    (tmp_path / "mine.json").write_text('{"mine": 1}')
+    (tmp_path / "empty").mkdir()
+    (tmp_path / "bad.json").write_text('{"model": {"model": "resgru"},\n "train": {\n  ,}}')
+    (tmp_path / "list.json").write_text("[1, 2]")
+    return tmp_path
+
+
+def snapshot(folder: Path) -> dict[str, bytes | None]:
+    return {str(p.relative_to(folder)): p.read_bytes() if p.is_file() else None
+            for p in sorted(folder.rglob("*"))}  # fmt: skip
+
+
+@pytest.mark.parametrize("argv, message", BAD_INVOCATIONS)
+def test_a_bad_invocation_is_one_line_exit_2_and_touches_nothing(capsys, tmp_path, argv,
+                                                                 message):  # fmt: skip
+    folder = user_folder(tmp_path)
+    before = snapshot(folder)
+    code, out, err = run_cli(capsys, *[a.format(tmp=folder) for a in argv])
+    assert code == 2, err
+    assert_one_line_error(err, argv[0])
+    assert len(err.strip().splitlines()) == 1
+    assert message.format(tmp=folder) in err
+    assert snapshot(folder) == before  # nothing written, nothing removed, nothing left over
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [["evaluate", *ZV], ["predict", *ZV, "--out", "{tmp}/p.npz"],
+     ["animate", *ZV, "--out", "{tmp}/x.gif"], ["train", *TINY, "--out", "{tmp}/run"],
+     ["bench", "--configs", "workshop"]],
+)  # fmt: skip
+def test_device_cuda_without_cuda_says_so(capsys, tmp_path, monkeypatch, argv):
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    argv = [a.format(tmp=tmp_path) for a in argv]
+    code, _, err = run_cli(capsys, *argv, "--device", "cuda")
+    assert code == 2
+    assert "--device cuda: no CUDA device is available here" in assert_one_line_error(err, argv[0])
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_full_disk_keeps_the_previous_results(capsys, tmp_path, monkeypatch):
+    import errno
+    import os
+
+    out = tmp_path / "zv.json"
+    out.write_text("the previous results")
+
+    def no_space(fd):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(os, "fsync", no_space)
+    code, _, err = run_cli(capsys, "evaluate", *ZV, "--horizons", "80", "--json", out)
+    assert code == 2
+    assert f"--json {out}: {NO_ROOM}" in assert_one_line_error(err, "evaluate")
+    assert snapshot(tmp_path) == {"zv.json": b"the previous results"}
+
+
+def test_predict_writes_the_path_it_names_and_says_it(capsys, tmp_path):
+    out = tmp_path / "predictions"  # no .npz: numpy alone would write predictions.npz
+    code, stdout, err = run_cli(capsys, "predict", *ZV, "--horizon", "100", "--window", "7",
+                                "--out", out)  # fmt: skip
+    assert code == 0, err
+    assert [p.name for p in tmp_path.iterdir()] == ["predictions"]
+    assert stdout.startswith(f"wrote {out}: 1 window(s) of walking, 100 frames ahead")
+    with np.load(out) as npz:  # the longest horizon: every frame of the ground truth
+        assert npz["ground_truth"].shape == npz["prediction"].shape == (1, 100, 99)
+
+
+def test_a_damaged_checkpoint_is_refused_by_evaluate_and_resume(capsys, trained, tmp_path):
+    run_dir = tmp_path / "run"
+    shutil.copytree(trained, run_dir)
+    data = bytearray((run_dir / LAST).read_bytes())
+    rng = np.random.default_rng(0)
+    for i in rng.integers(len(data) // 3, 2 * len(data) // 3, 2000):
+        data[i] ^= 0xFF
+    (run_dir / LAST).write_bytes(bytes(data))
+    before = snapshot(run_dir)
+    for argv in (["evaluate", "--model", run_dir / LAST, "--data", "synthetic"],
+                 ["train", "--resume", run_dir, "--iterations", "6", "--quiet"]):  # fmt: skip
+        code, _, err = run_cli(capsys, *argv)
+        assert code == 2
+        msg = assert_one_line_error(err, argv[0])
+        assert f"{run_dir / LAST}: " in msg and "damaged" in msg
+    assert snapshot(run_dir) == before
+
+
+def test_a_log_line_cut_short_is_repaired_with_one_warning(capsys, trained, tmp_path):
+    run_dir = tmp_path / "run"
+    shutil.copytree(trained, run_dir)
+    log = run_dir / "log.jsonl"
+    n = len(log.read_text().splitlines())
+    with open(log, "a") as f:
+        f.write('{"step": 4, "lo')
+    code, _, err = run_cli(capsys, "train", "--resume", run_dir, "--iterations", "4", "--quiet")
+    assert code == 0, err
+    assert err == (f"scrnn train: warning: {log}, line {n + 1}: the last line was cut short "
+                   "(the run was stopped while writing it); it is dropped\n")  # fmt: skip
+    assert [r["step"] for r in log_rows(run_dir) if "loss" in r] == [1, 2, 3, 4]
+
+
+def test_data_check_reports_the_layout_and_exits_1(capsys, tmp_path):
+    root = tmp_path / "ROOT"
+    assert main(["data", "synth", str(root), "--subjects", "5"]) == 0
+    (root / "S6.tar").write_bytes(b"")
+    code, stdout, err = run_cli(capsys, "data", "check", root, "--quiet")
+    assert code == 1, err
+    assert (
+        "layout: S6.tar: named like a subject but not a folder S{n}; the reader skips it" in stdout
+    )
