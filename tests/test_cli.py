@@ -599,3 +599,18 @@ def test_data_check_reports_the_layout_and_exits_1(capsys, tmp_path):
     assert (
         "layout: S6.tar: named like a subject but not a folder S{n}; the reader skips it" in stdout
     )
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [["data", "check", "{root}"], ["evaluate", "--model", "zero-velocity", "--data", "{root}"]],
+)
+def test_a_subject_folder_that_may_not_be_read_is_one_line(capsys, tmp_path, deny_access, argv):
+    root = tmp_path / "ROOT"
+    assert main(["data", "synth", str(root), "--subjects", "5,6", "--frames", "400"]) == 0
+    deny_access(root / "S6")  # simulated under root (see the fixture)
+    code, _, err = run_cli(capsys, *[a.format(root=root) for a in argv])
+    assert code == 2
+    assert f"{root / 'S6'}: permission denied: this user may not read the folder" in (
+        assert_one_line_error(err, argv[0])
+    )
