@@ -498,8 +498,19 @@ def write_dataset(
             path, stale = (gz, txt) if compress else (txt, gz)
             text = format_frames(frames)
             # level 3: most of level 9's gain at a tenth of its time
-            path.write_bytes(gzip.compress(text, 3, mtime=0) if compress else text)
+            _write_whole(path, gzip.compress(text, 3, mtime=0) if compress else text)
             stale.unlink(missing_ok=True)
         except OSError as e:
             raise DataError(f"{folder}: cannot write synthetic data ({e})") from None
     return root
+
+
+def _write_whole(path: Path, data: bytes) -> None:
+    """Write through a temporary file and a rename: a full disk or a kill never leaves a
+    recording cut short, which the reader would report as a malformed line."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        tmp.write_bytes(data)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)

@@ -286,3 +286,25 @@ def test_bad_arguments_raise_data_error(tmp_path):
     (tmp_path / "S1").write_text("")  # a file where the folder should go
     with pytest.raises(DataError, match="S1.*cannot write"):
         sy.write_dataset(tmp_path, subjects=(1,), actions=("walking",), n_frames=5)
+
+
+def test_a_disk_that_fills_while_writing_leaves_no_recording_cut_short(tmp_path, monkeypatch):
+    import errno
+    import os
+
+    kw = dict(subjects=(1,), actions=("eating",), n_frames=20)
+    sy.write_dataset(tmp_path, seed=0, **kw)
+    before = {p.name: p.read_bytes() for p in (tmp_path / "S1").iterdir()}
+    real_replace = os.replace
+
+    def full_after_the_bytes(src, dst):  # the temporary file is written, then no room
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(os, "replace", full_after_the_bytes)
+    with pytest.raises(DataError) as err:
+        sy.write_dataset(tmp_path, seed=1, **kw)
+    monkeypatch.setattr(os, "replace", real_replace)
+    assert str(err.value) == (
+        f"{tmp_path / 'S1'}: cannot write synthetic data ([Errno 28] No space left on device)"
+    )
+    assert {p.name: p.read_bytes() for p in (tmp_path / "S1").iterdir()} == before
