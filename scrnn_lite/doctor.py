@@ -515,6 +515,7 @@ def check_cache() -> Check:
 
 def describe_data(variable: str) -> tuple[Status, str, str]:
     """(status, summary, fix) of the data folder named by an environment variable."""
+    from data_tools.errors import DataError
     from data_tools.h36m import SUBJECTS, SUBS, H36MDataset
 
     value = os.environ.get(variable)
@@ -532,11 +533,17 @@ def describe_data(variable: str) -> tuple[Status, str, str]:
                 f"'Real Human3.6M'), {unset}."
             ),
         )
-    data = H36MDataset(value)
     try:
+        data = H36MDataset(value)
         counts = {
             s: sum(data.has(s, a, k) for a in data.actions(s) for k in SUBS) for s in data.subjects
         }
+    except DataError as err:
+        if "permission denied" not in str(err):  # the reader found no recordings
+            counts = {}
+        else:
+            fix = f"Make the folder readable, point {variable} at a copy you can read, {unset}."
+            return "fail", f"{variable}={value}: cannot be read ({err})", fix
     except OSError as err:  # e.g. a folder of another user's
         return (
             "fail",
