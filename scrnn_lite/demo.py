@@ -62,6 +62,26 @@ def save_figure(fig, path: Path, **kwargs) -> None:
         fig.savefig(tmp, format="png", dpi=100, **kwargs)
 
 
+def verdict(euler: dict) -> str:
+    """Who wins at each horizon on the average over every action: SC-RNN against each
+    baseline, in one line per baseline, with the margins."""
+    sc = euler["SC-RNN"].average
+    n_actions = len(euler["SC-RNN"].actions)
+    lines = [f"SC-RNN against the baselines, mean Euler error over the {n_actions} actions "
+             f"(rad, lower is better; subject {TEST_SUBJECT}, 8 windows each):"]  # fmt: skip
+    for name, result in euler.items():
+        if name == "SC-RNN":
+            continue
+        other = result.average
+        wins = [ms for ms in sc if sc[ms] < other[ms]]
+        cells = ", ".join(f"{ms} ms {sc[ms]:.3f} vs {other[ms]:.3f}" for ms in sc)
+        summary = ("better at every horizon" if len(wins) == len(sc) else
+                   "worse at every horizon" if not wins else
+                   f"better at {', '.join(map(str, wins))} ms only")  # fmt: skip
+        lines.append(f"- against {name}: {summary} ({cells})")
+    return "\n".join(lines)
+
+
 def run_demo(out: Path, iterations: int | None = None, seed: int = 0, progress: bool = True):
     """Run the demo into ``out``; returns the Euler results by predictor name."""
     import matplotlib
@@ -139,13 +159,7 @@ def run_demo(out: Path, iterations: int | None = None, seed: int = 0, progress: 
     with atomic_output(out / "walking.gif", "--out", suffix=".gif") as tmp:
         animate_prediction(obs, fut, preds, path=tmp, fmt="gif", every=2)
 
-    zv = euler["zero-velocity"].actions["walking"][400]
-    sc = euler["SC-RNN"].actions["walking"][400]
-    verdict = "beats" if sc < zv else "does not beat"
-    say(
-        f"\nSC-RNN {verdict} zero-velocity on synthetic walking at 400 ms: {sc:.3f} vs "
-        f"{zv:.3f} rad (subject {TEST_SUBJECT}, 8 windows)."
-    )
+    say("\n" + verdict(euler))
     say(
         f"wrote {out}/: results.md, results.json, errors.png, attention.png, walking.gif, "
         f"runs/ ({time.perf_counter() - t0:.0f} s)"

@@ -23,3 +23,24 @@ def test_demo_writes_its_outputs(tmp_path):
     assert all(f"| walking | {name} |" in table for name in euler)
     with Image.open(tmp_path / "walking.gif") as gif:
         assert gif.n_frames > 10
+
+
+def test_the_verdict_summarises_every_horizon_against_each_baseline():
+    from types import SimpleNamespace
+
+    from scrnn_lite.demo import verdict
+
+    def result(*errors):
+        return SimpleNamespace(average=dict(zip((80, 160, 320, 400), errors)),
+                               actions={"walking": {}, "eating": {}})  # fmt: skip
+
+    text = verdict({"zero-velocity": result(0.2, 0.4, 0.6, 0.8),
+                    "SC-RNN": result(0.1, 0.3, 0.7, 0.9),
+                    "Res-GRU": result(0.3, 0.5, 0.8, 1.0)})  # fmt: skip
+    lines = text.splitlines()
+    assert "over the 2 actions" in lines[0]
+    assert lines[1] == (
+        "- against zero-velocity: better at 80, 160 ms only (80 ms 0.100 vs "
+        "0.200, 160 ms 0.300 vs 0.400, 320 ms 0.700 vs 0.600, 400 ms 0.900 vs 0.800)"
+    )
+    assert lines[2].startswith("- against Res-GRU: better at every horizon")
