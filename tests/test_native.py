@@ -1,4 +1,4 @@
-"""The C walk (scrnn_lite.native) against the PyTorch walk, and its fallbacks."""
+"""The C walk (scrnn_lite.fast.native) against the PyTorch walk, and its fallbacks."""
 
 from __future__ import annotations
 

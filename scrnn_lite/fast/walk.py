@@ -3,7 +3,7 @@ and gradients against the reference model), with the work done in a different or
 
 1. :class:`FlatWalk`: the spatial GRU's walk (Eq. 17-20, "flatten" reading, shared
 weights) with a hand-written backward pass.
-2. :class:`DeferredWeight` / :func:`deferred_linear`: a weight shared by every step of a
+2. :class:`SharedWeight` (with :class:`DeferredWeight`): a weight shared by every step of a
 recurrence (the SA-GRU's ``W_zh, W_rh, U_eh`` and ``W_ch``) whose gradient is computed
 once, after the backward pass has gone through all steps.
 
@@ -130,7 +130,7 @@ class DeferredWeight(torch.autograd.Function):
     Why 2. Under autograd, each step ``y_t = x_t W^T`` of a recurrence adds its own
     ``dy_t^T x_t`` (a matmul with an inner size of only B) into the weight's gradient:
     75 full-size gradient tensors per training step for a 1024-unit GRU. Here the steps
-    (:func:`deferred_linear`) only hand back ``dx_t`` and keep ``(x_t, dy_t)``; this node
+    (:class:`SharedWeight` calls) only hand back ``dx_t`` and keep ``(x_t, dy_t)``; this node
     runs after all of them (autograd runs a node once every use of its output is done)
     and computes ``dW = [dy_1; ...; dy_n]^T [x_1; ...; x_n]``: one large matmul.
     """
