@@ -257,6 +257,11 @@ def _predictor(spec: str, device: str):
     where = resolve_device(device)  # --device cuda without CUDA is an error for every model
     if spec == "zero-velocity":
         return zero_velocity_predictor(), "zero-velocity", None
+    if spec.startswith("pretrained:"):
+        from .pretrained import load_pretrained
+
+        run = load_pretrained(spec, device=where)
+        return run.predictor(where), run.name, run
     run = load_run(spec, device=where)
     return run.predictor(where), run.name, run
 
@@ -285,6 +290,15 @@ def cmd_evaluate(args) -> int:
 
     from .evaluate import evaluate, horizons, paper_comparison, results_json
     from .outputs import write_text
+
+    if args.list_pretrained:
+        from .pretrained import describe
+
+        print(describe())
+        return 0
+    for flag, value in (("--model", args.model), ("--data", args.data)):
+        if not value:
+            raise ConfigError(f"{flag} is required (or --list-pretrained)")
 
     files = _output_files(args, ("--json", "--csv", "--markdown"))
     hz = horizons(args.horizons)
@@ -498,19 +512,21 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--quiet", action="store_true")
     t.set_defaults(func=cmd_train)
 
-    def add_model_data(q, multiple=False):
+    def add_model_data(q, multiple=False, optional=False):
         if multiple:
             q.add_argument(
                 "--model",
                 action="append",
                 required=True,
-                help="zero-velocity, a run folder or a checkpoint (repeatable)",
+                help="zero-velocity, a run folder, a checkpoint or pretrained:NAME (repeatable)",
             )
         else:
             q.add_argument(
-                "--model", required=True, help="zero-velocity, a run folder or a checkpoint"
+                "--model",
+                required=not optional,
+                help="zero-velocity, a run folder, a checkpoint, or pretrained:NAME",
             )
-        q.add_argument("--data", required=True, help="dataset root, or 'synthetic'")
+        q.add_argument("--data", required=not optional, help="dataset root, or 'synthetic'")
         q.add_argument("--subject", type=int, default=5, help="test subject (default 5)")
         q.add_argument(
             "--windows",
@@ -521,7 +537,8 @@ def build_parser() -> argparse.ArgumentParser:
         q.add_argument("--device", default="auto", choices=DEVICES)
 
     e = sub.add_parser("evaluate", help="score a predictor with the protocol")
-    add_model_data(e)
+    add_model_data(e, optional=True)
+    e.add_argument("--list-pretrained", action="store_true", help="list the shipped models")
     e.add_argument("--horizons", default="all", help="short, long, all, or e.g. 80,400")
     e.add_argument("--actions", type=_csv_strs)
     e.add_argument("--json"), e.add_argument("--csv"), e.add_argument("--markdown")

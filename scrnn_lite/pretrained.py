@@ -1,0 +1,130 @@
+"""Shipped weights: trained models that load by name, so that scoring, plotting and the
+notebooks need no training first.
+
+``scrnn_lite/checkpoints/index.json`` lists each checkpoint: its file, what it was trained
+on and with which budget and command, and its recorded scores (mean Euler error in
+radians per horizon on the subject it was scored on). The checkpoints are the kit's own
+format (:mod:`scrnn_lite.checkpoint`) without the optimiser state, a few MB each.
+
+>>> [p["name"] for p in list_pretrained()][:2]                  # doctest: +SKIP
+['scrnn-synthetic', 'resgru-synthetic']
+>>> run = load_pretrained("scrnn-synthetic")                    # doctest: +SKIP
+>>> run.predictor()(observed, 10)                                # doctest: +SKIP
+
+``python -m scrnn_lite.pretrained export RUN_DIR NAME --data DATA --subject S`` writes a
+run's best checkpoint into the folder, scores it and records it in the index.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from pathlib import Path
+
+from .checkpoint import atomic_save, load_checkpoint
+from .errors import ConfigError
+
+CHECKPOINT_DIR = Path(__file__).with_name("checkpoints")
+INDEX = CHECKPOINT_DIR / "index.json"
+PREFIX = "pretrained:"
+
+
+def list_pretrained() -> list[dict]:
+    """Every shipped checkpoint's entry of the index (name, file, data, budget, scores)."""
+    if not INDEX.is_file():
+        return []
+    try:
+        return json.loads(INDEX.read_text())["checkpoints"]
+    except (ValueError, KeyError) as e:
+        raise ConfigError(f"{INDEX}: not a readable index of checkpoints ({e})") from None
+
+
+def entry(name: str) -> dict:
+    """The index entry of ``name`` (a clear error naming the known ones)."""
+    name = name.removeprefix(PREFIX)
+    known = {e["name"]: e for e in list_pretrained()}
+    if name not in known:
+        raise ConfigError(
+            f"no shipped checkpoint {name!r}; shipped: {', '.join(known) or 'none'} "
+            "(scrnn evaluate --list-pretrained)"
+        )
+    return known[name]
+
+
+def pretrained_path(name: str) -> Path:
+    return CHECKPOINT_DIR / entry(name)["file"]
+
+
+def load_pretrained(name: str, device="cpu", fast: bool = True):
+    """The shipped model ``name`` as a :class:`~scrnn_lite.evaluate.LoadedRun`."""
+    from .evaluate import load_run
+
+    return load_run(pretrained_path(name), device=device, fast=fast)
+
+
+def describe() -> str:
+    """The shipped checkpoints as a table: name, data, budget, recorded scores."""
+    rows = ["| name | trained on | budget | scored on | 80 | 160 | 320 | 400 ms |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- |"]  # fmt: skip
+    for e in list_pretrained():
+        s = e["scores"]
+        cells = " | ".join(f"{s['euler'][ms]:.3f}" for ms in ("80", "160", "320", "400"))
+        rows.append(f"| {e['name']} | {e['data']} | {e['budget']} | {s['subject']} | {cells} |")
+    return "\n".join(rows)
+
+
+def export(run_dir: str | os.PathLike, name: str, data: str, subject: int, note: str = "") -> dict:
+    """Write ``run_dir``'s best checkpoint as the shipped ``name`` (no optimiser state, no
+    random streams), score it with the protocol on ``subject`` of ``data`` and record it."""
+    from data_tools.dataset import open_dataset
+
+    from .evaluate import evaluate, load_run
+
+    ckpt = load_checkpoint(run_dir)
+    slim = {k: v for k, v in ckpt.items() if k != "path"}
+    slim["optimizer"] = None  # for evaluation only: two thirds of an Adam checkpoint
+    CHECKPOINT_DIR.mkdir(exist_ok=True)
+    target = CHECKPOINT_DIR / f"{name}.pt"
+    atomic_save(slim, target)
+    run = load_run(target)
+    cfg = run.run_config
+    hz = (80, 160, 320, 400) if cfg.train.n_future <= 10 else (80, 160, 320, 400, 560, 1000)
+    result = evaluate(run.predictor(), open_dataset(data), subject=subject, horizons_ms=hz)
+    record = {
+        "name": name,
+        "file": target.name,
+        "model": run.name,
+        "data": "synthetic motion" if data == "synthetic" else "Human3.6M S1, S6, S7, S8, S9",
+        "budget": f"{cfg.train.iterations} steps, batch {cfg.train.batch_size}, "
+        f"{cfg.train.optimizer} lr {cfg.train.learning_rate}, hidden {cfg.model.hidden_size}",
+        "step": int(ckpt["step"]),
+        "note": note,
+        "scores": {
+            "subject": f"S{subject}" + (" (synthetic)" if data == "synthetic" else ""),
+            "data": data,
+            "windows": "srnn8",
+            "euler": {str(ms): v for ms, v in result["euler"].average.items()},
+        },
+    }
+    entries = [e for e in list_pretrained() if e["name"] != name] + [record]
+    INDEX.write_text(json.dumps({"checkpoints": entries}, indent=1) + "\n")
+    return record
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m scrnn_lite.pretrained")
+    sub = p.add_subparsers(dest="command", required=True)
+    e = sub.add_parser("export", help="ship a run's best checkpoint under a name")
+    e.add_argument("run_dir")
+    e.add_argument("name")
+    e.add_argument("--data", required=True, help="dataset root, or 'synthetic'")
+    e.add_argument("--subject", type=int, required=True, help="the subject to score it on")
+    e.add_argument("--note", default="")
+    args = p.parse_args(argv)
+    print(json.dumps(export(args.run_dir, args.name, args.data, args.subject, args.note), indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
