@@ -483,26 +483,51 @@ def write_dataset(
 ) -> Path:
     """Write ``ROOT/S{n}/{action}_{sub}.txt`` (``.txt.gz`` with ``compress``); returns ROOT.
 
-    A file of the other form beside a written one is removed, since the reader would
-    prefer a stale ``.txt`` to a fresh ``.txt.gz``. Compressed files carry no name or
-    time stamp: the same arguments give the same bytes.
+    A recording already there is never overwritten nor deleted: the same bytes are left as
+    they are, and any other recording (real data, or synthetic motion of another seed or
+    form) is an error naming it. Compressed files carry no name or time stamp: the same
+    arguments give the same bytes.
     """
     root = Path(root).expanduser()
     recordings = generate(seed, subjects, actions, n_frames)
-    for (s, a, k), frames in recordings.items():
+    texts = {key: format_frames(frames) for key, frames in recordings.items()}
+    blocking = []
+    for (s, a, k), text in texts.items():
+        txt = root / f"S{s}" / f"{a}_{k}.txt"
+        gz = txt.with_name(txt.name + ".gz")
+        path, other = (gz, txt) if compress else (txt, gz)
+        if other.exists() or (path.exists() and _read_plain(path) != text):
+            blocking.append(str((other if other.exists() else path).relative_to(root)))
+    if blocking:
+        raise DataError(
+            f"{root} holds recordings that synthetic motion would overwrite or shadow "
+            f"({', '.join(blocking[:3])}{', ...' if len(blocking) > 3 else ''}; "
+            f"{len(blocking)} in all); choose an empty folder"
+        )
+    for s, a, k in recordings:
         folder = root / f"S{s}"
         try:
             folder.mkdir(parents=True, exist_ok=True)
             txt = folder / f"{a}_{k}.txt"
             gz = txt.with_name(txt.name + ".gz")
-            path, stale = (gz, txt) if compress else (txt, gz)
-            text = format_frames(frames)
+            path = gz if compress else txt
+            if path.exists():  # the same recording already (checked above)
+                continue
+            text = texts[(s, a, k)]
             # level 3: most of level 9's gain at a tenth of its time
             _write_whole(path, gzip.compress(text, 3, mtime=0) if compress else text)
-            stale.unlink(missing_ok=True)
         except OSError as e:
             raise DataError(f"{folder}: cannot write synthetic data ({e})") from None
     return root
+
+
+def _read_plain(path: Path) -> bytes | None:
+    """A recording's text (decompressed), or None when it cannot be read."""
+    try:
+        data = path.read_bytes()
+        return gzip.decompress(data) if path.suffix == ".gz" else data
+    except (OSError, gzip.BadGzipFile, EOFError):
+        return None
 
 
 def _write_whole(path: Path, data: bytes) -> None:

@@ -9,7 +9,8 @@
     scrnn doctor [--json]                         will the notebooks run here?
     scrnn notebooks student OUT | scrnn notebooks regenerate [NOTEBOOK ...]
 
-Errors a user can cause print one line (no traceback) and exit with status 2.
+Errors a user can cause print one line (no traceback; ``SCRNN_DEBUG=1`` shows it) and
+exit with status 2.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import sys
 import warnings
 from pathlib import Path
@@ -618,6 +620,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return args.func(args)
     except (DataError, ConfigError) as e:
+        if os.environ.get("SCRNN_DEBUG"):  # the traceback, for a bug report
+            raise
         print(f"scrnn {args.command}: error: {e}", file=sys.stderr)
         return 2
     except TrainingStopped as e:

@@ -17,6 +17,7 @@ import torch
 
 from data_tools import protocol
 from data_tools.dataset import open_dataset
+from data_tools.errors import DataError
 from scrnn_lite import __version__
 from scrnn_lite.checkpoint import LAST, load_checkpoint
 from scrnn_lite.cli import main
@@ -652,3 +653,10 @@ def test_a_subject_folder_that_may_not_be_read_is_one_line(capsys, tmp_path, den
     assert f"{root / 'S6'}: permission denied: this user may not read the folder" in (
         assert_one_line_error(err, argv[0])
     )
+
+
+def test_scrnn_debug_shows_the_traceback_of_a_user_error(monkeypatch, tmp_path):
+    assert main(["evaluate", "--model", "zero-velocity", "--data", str(tmp_path / "no")]) == 2
+    monkeypatch.setenv("SCRNN_DEBUG", "1")
+    with pytest.raises(DataError):
+        main(["evaluate", "--model", "zero-velocity", "--data", str(tmp_path / "no")])

@@ -243,16 +243,25 @@ def test_compressed_files_read_back_and_are_reproducible(tmp_path):
         assert path.read_bytes() == (again / f"S{s}" / f"{a}_{k}.txt.gz").read_bytes()
 
 
-def test_rewriting_in_the_other_form_removes_the_stale_twin(tmp_path):
+@pytest.mark.parametrize("second", [{"seed": 1}, {"seed": 0, "compress": True}],
+                         ids=["another seed", "the other form"])  # fmt: skip
+def test_writing_over_recordings_is_refused_and_touches_nothing(tmp_path, second):
+    """Nothing of the user's lost: a recording the write would overwrite, or shadow in
+    the other form, is named, and every file stays as it was."""
     kw = dict(subjects=(1,), actions=("eating",), n_frames=20)
     sy.write_dataset(tmp_path, seed=0, **kw)
-    sy.write_dataset(tmp_path, seed=1, compress=True, **kw)
-    assert sorted(p.name for p in (tmp_path / "S1").iterdir()) == [
-        "eating_1.txt.gz",
-        "eating_2.txt.gz",
-    ]
-    got = H36MDataset(tmp_path, use_cache=False).read(1, "eating", 1).frames
-    assert np.abs(got - sy.generate_recording("eating", 1, 1, seed=1, n_frames=20)).max() < 1e-7
+    before = {p.name: p.read_bytes() for p in (tmp_path / "S1").iterdir()}
+    with pytest.raises(DataError, match=r"would overwrite or shadow \(S1/eating_1.txt"):
+        sy.write_dataset(tmp_path, **{**kw, **second})
+    assert {p.name: p.read_bytes() for p in (tmp_path / "S1").iterdir()} == before
+
+
+def test_writing_the_same_recordings_again_changes_nothing(tmp_path):
+    kw = dict(subjects=(1,), actions=("eating",), n_frames=20, compress=True)
+    sy.write_dataset(tmp_path, seed=0, **kw)
+    before = {p.name: p.read_bytes() for p in (tmp_path / "S1").iterdir()}
+    sy.write_dataset(tmp_path, seed=0, **kw)
+    assert {p.name: p.read_bytes() for p in (tmp_path / "S1").iterdir()} == before
 
 
 def test_protocol_scores_every_action_with_zero_velocity(written):
@@ -292,8 +301,8 @@ def test_a_disk_that_fills_while_writing_leaves_no_recording_cut_short(tmp_path,
     import errno
     import os
 
-    kw = dict(subjects=(1,), actions=("eating",), n_frames=20)
-    sy.write_dataset(tmp_path, seed=0, **kw)
+    kw = dict(subjects=(1,), actions=("eating", "walking"), n_frames=20)
+    sy.write_dataset(tmp_path, seed=0, subjects=(1,), actions=("eating",), n_frames=20)
     before = {p.name: p.read_bytes() for p in (tmp_path / "S1").iterdir()}
     real_replace = os.replace
 
@@ -301,8 +310,8 @@ def test_a_disk_that_fills_while_writing_leaves_no_recording_cut_short(tmp_path,
         raise OSError(errno.ENOSPC, "No space left on device")
 
     monkeypatch.setattr(os, "replace", full_after_the_bytes)
-    with pytest.raises(DataError) as err:
-        sy.write_dataset(tmp_path, seed=1, **kw)
+    with pytest.raises(DataError) as err:  # the same eating, a new walking: no room for it
+        sy.write_dataset(tmp_path, seed=0, **kw)
     monkeypatch.setattr(os, "replace", real_replace)
     assert str(err.value) == (
         f"{tmp_path / 'S1'}: cannot write synthetic data ([Errno 28] No space left on device)"

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import shutil
 import socket
 import subprocess
@@ -694,3 +695,46 @@ def test_a_loop_of_train_step_is_what_the_trainer_does(tmp_path, dataset):
     trainer.run()
     got, want = model.state_dict(), trainer.model.state_dict()
     assert all(torch.equal(got[k], want[k]) for k in want)
+
+
+# --- nothing of the user's lost: the run folder ---------------------------------------
+
+
+@pytest.mark.parametrize("present", [["best.pt"], ["config.json"], ["log.jsonl", "metrics.json"]])
+def test_a_folder_holding_any_part_of_a_run_is_refused(tmp_path, dataset, present):
+    for name in present:
+        (tmp_path / name).write_text("the user's")
+    listed = re.escape(f"holds a run already ({', '.join(sorted(present))})")
+    with pytest.raises(ConfigError, match=listed):
+        train(tiny_run(), tmp_path, progress=False, dataset=dataset)
+    assert all((tmp_path / n).read_text() == "the user's" for n in present)
+
+
+def test_a_folder_holding_files_the_kit_did_not_write_is_refused_even_with_overwrite(
+    tmp_path, dataset
+):
+    (tmp_path / "notes.txt").write_text("mine")
+    for overwrite in (False, True):
+        with pytest.raises(ConfigError, match=r"files the kit did not write \(notes.txt\)"):
+            train(tiny_run(), tmp_path, progress=False, dataset=dataset, overwrite=overwrite)
+    assert [p.name for p in tmp_path.iterdir()] == ["notes.txt"]
+
+
+def test_a_second_training_into_a_locked_folder_is_refused(tmp_path, dataset):
+    """The lock of a live process refuses the second run; a lock left by a process that is
+    gone (a kill) is taken over, and that run's temporary files are removed."""
+    tmp_path.mkdir(exist_ok=True)
+    lock = tmp_path / train_module.LOCK
+    sleeper = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        lock.write_text(f"{sleeper.pid}\n")
+        with pytest.raises(ConfigError, match=f"another training \\(process {sleeper.pid}\\)"):
+            train(tiny_run(iterations=1), tmp_path, progress=False, dataset=dataset)
+    finally:
+        sleeper.kill()
+        sleeper.wait()
+    leftover = tmp_path / ".scrnn-tmp-last.pt.abc"
+    leftover.write_bytes(b"half a checkpoint")
+    result = train(tiny_run(iterations=1), tmp_path, progress=False, dataset=dataset)
+    assert result.step == 1
+    assert not lock.exists() and not leftover.exists()
