@@ -6,6 +6,7 @@
     scrnn predict / animate --model ... --data ... --subject ... --action ...
     scrnn data check ROOT | scrnn data synth ROOT
     scrnn bench [--json OUT]
+    scrnn reproduce --preset cpu|paper --out DIR [--only NAME,...] [--data ROOT] [--list]
 
 Errors a user can cause print one line (no traceback) and exit with status 2.
 """
@@ -303,6 +304,28 @@ def cmd_bench(args) -> int:
     return 0
 
 
+def cmd_reproduce(args) -> int:
+    import os
+
+    from .reproduce import preset, reproduce, select, study_runs
+
+    if args.list:
+        for sr in select(study_runs(preset(args.preset), args.data or "ROOT"), args.only):
+            print(f"{sr.name:30s} {'core ' if sr.core else '     '}{sr.row}; {sr.change}")
+        return 0
+    if not args.out:
+        raise ConfigError("--out: give the study folder (it holds a run folder per run)")
+    data = args.data or os.environ.get("H36M_ROOT")
+    if not data:
+        raise ConfigError("--data: give a Human3.6M folder (or 'synthetic'), or set H36M_ROOT")
+    failed = reproduce(args.preset, args.out, data, only=args.only, progress=not args.quiet)
+    if failed:
+        names = ", ".join(failed)
+        print(f"scrnn reproduce: stopped: {names} (see {args.out}/report.md)", file=sys.stderr)
+        return 3
+    return 0
+
+
 # --- the parser ----------------------------------------------------------------------
 
 
@@ -420,6 +443,20 @@ def build_parser() -> argparse.ArgumentParser:
     )
     b.add_argument("--repeats", type=int, default=5)
     b.set_defaults(func=cmd_bench)
+
+    r = sub.add_parser("reproduce", help="the study of the paper's tables, and its report")
+    r.add_argument(
+        "--preset",
+        required=True,
+        choices=("cpu", "paper", "test"),
+        help="cpu: about two hours for the core set on 2 cores; paper: Sec. 4.2",
+    )
+    r.add_argument("--out", help="study folder: a run folder per run, report.md (required)")
+    r.add_argument("--only", type=_csv_strs, help="runs by name (or 'core'); see --list")
+    r.add_argument("--data", help="Human3.6M folder or 'synthetic' (default: $H36M_ROOT)")
+    r.add_argument("--list", action="store_true", help="print the study's runs and stop")
+    r.add_argument("--quiet", action="store_true")
+    r.set_defaults(func=cmd_reproduce)
     return p
 
 

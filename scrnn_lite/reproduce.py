@@ -1,0 +1,770 @@
+"""``scrnn reproduce``: the study behind the paper's Tables 2-4, as a list of named runs.
+
+Every run is a :class:`~scrnn_lite.config.RunConfig` built from the reading notes'
+defaults by one change (``.replace(...)``, the Python form of ``--set``), and every run
+is trained the same way: the preset's budget, on S1, S6, S7, S8, S9, its checkpoint
+selected on S11 (the validation subject), and scored on the test subject (S5 when the
+data holds it, else S11, and the report says so) with the srnn8 and srnn256 windows,
+Euler-angle error and MPJPE.
+
+The runs (``study_runs``):
+
+- baselines: ``zero-velocity``, ``erd``, ``lstm3lr``, ``resgru``, ``mhu``;
+- ``scrnn``: SC-RNN with the reading notes' defaults;
+- Table 3's ablations ``scrnn-no-sca``, ``scrnn-no-skeleton-attention``,
+  ``scrnn-no-joint-attention``, Table 2's orders ``scrnn-order-id`` and
+  ``scrnn-order-surrounding`` (traveling is the default);
+- the readings that decide results (reading notes, "readings that matter"):
+  ``scrnn-residual``, ``scrnn-left3x3``, ``scrnn-literal``, ``scrnn-mse`` and the other
+  optimiser (``scrnn-adam`` under the paper's SGD, ``scrnn-sgd`` under Adam);
+- long term (T' = 25): ``scrnn-long``, ``resgru-long``.
+
+Ablations, orders and readings change one switch of the *comparison base*: SC-RNN with
+the notes' defaults under ``paper``; under a preset whose budget the notes' defaults do
+not train in, the base adds what the preset names (``Preset.base_changes``), and the
+report says so.
+
+A finished run (``DIR/<run>/results.json``) is skipped, an unfinished one resumes from
+its last checkpoint; each run shows a progress bar and ends with one line. Under
+``torchrun --nproc_per_node N`` every process trains and process 0 scores and writes.
+
+>>> [r.name for r in study_runs(PRESETS["test"], "synthetic")][:3]
+['zero-velocity', 'erd', 'lstm3lr']
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import platform
+import shlex
+import time
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from datetime import timedelta
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from data_tools import protocol
+from data_tools.errors import DataError
+
+from .checkpoint import LAST, config_differences, load_checkpoint
+from .config import RunConfig, TrainConfig, model_config
+from .errors import ConfigError, TrainingStopped
+
+RESULTS = "results.json"  # per run, small, meant to be committed
+FAILED = "failed.json"
+TRAINING_SUBJECTS = (1, 6, 7, 8, 9)
+VALIDATION_SUBJECT = 11
+TEST_SUBJECT = 5
+# keys that may differ between a finished run and the study asking for it again
+IGNORED_ON_SKIP = ("train.data", "train.device")
+
+
+# --- presets -------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Preset:
+    """The budget and schedule every run of the study shares."""
+
+    name: str
+    description: str
+    hidden_size: int | None  # None: each model's own (1024; ERD and LSTM-3LR 1000)
+    batch_size: int  # per process
+    optimizer: str
+    learning_rate: float
+    lr_decay: float
+    lr_decay_every: int
+    iterations: int
+    grad_clip: float | None
+    validate_every: int
+    checkpoint_every: int
+    log_every: int = 50
+    momentum: float = 0.9
+    n_observed: int = 50
+    short_future: int = 10
+    long_future: int = 25
+    input_noise_ramp: int = 3300  # ERD / LSTM-3LR noisy inputs (item 13)
+    windows: tuple[str, ...] = ("srnn8", "srnn256")
+    # model switches the comparison base adds to the notes' defaults (empty: none)
+    base_changes: Mapping[str, Any] = field(default_factory=dict)
+    # the optimiser of the optimiser comparison run, with its own settings
+    other_optimizer: Mapping[str, Any] = field(default_factory=dict)
+    # per-model changes (e.g. smaller ERD layers in the test preset)
+    model_changes: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    seed: int = 0
+
+    def train_config(self, data: str, n_future: int) -> TrainConfig:
+        return TrainConfig(
+            data=data,
+            training_subjects=TRAINING_SUBJECTS,
+            validation_subject=VALIDATION_SUBJECT,
+            n_observed=self.n_observed,
+            n_future=n_future,
+            optimizer=self.optimizer,
+            learning_rate=self.learning_rate,
+            momentum=self.momentum,
+            lr_decay=self.lr_decay,
+            lr_decay_every=self.lr_decay_every,
+            batch_size=self.batch_size,
+            iterations=self.iterations,
+            grad_clip=self.grad_clip,
+            input_noise_ramp=self.input_noise_ramp,
+            validate_every=self.validate_every,
+            checkpoint_every=self.checkpoint_every,
+            log_every=self.log_every,
+            seed=self.seed,
+        )
+
+    def model(self, name: str, **changes) -> Any:
+        own = dict(self.model_changes.get(name, {}))
+        if self.hidden_size is not None and name != "zero-velocity":
+            own.setdefault("hidden_size", self.hidden_size)
+        return model_config(name, n_observed=self.n_observed, **{**own, **changes})
+
+
+PAPER_SGD = {"optimizer": "sgd", "learning_rate": 5e-4, "momentum": 0.9}
+ADAM = {"optimizer": "adam", "learning_rate": 1e-3}
+
+PRESETS: dict[str, Preset] = {
+    # Sec. 4.2 as the notes read it (item 11): a GPU, or a cluster with torchrun
+    "paper": Preset(
+        name="paper",
+        description="Sec. 4.2 as the reading notes read it: 1024 units (ERD and LSTM-3LR "
+        "1000), batch 32, SGD with momentum 0.9 at 5e-4 times 0.95 every 10,000 steps, "
+        "100,000 steps, gradient clip 5, validation every 1,000 steps",
+        hidden_size=None,
+        batch_size=32,
+        optimizer="sgd",
+        learning_rate=5e-4,
+        lr_decay=0.95,
+        lr_decay_every=10000,
+        iterations=100000,
+        grad_clip=5.0,
+        validate_every=1000,
+        checkpoint_every=1000,
+        other_optimizer=ADAM,
+    ),
+    # sized from the throughput measured on 2 CPU cores (see REPRODUCTION.md)
+    "cpu": Preset(
+        name="cpu",
+        description="2 CPU cores, about two hours for the core set: hidden 256, batch 32, "
+        "Adam at 1e-3 halved every 2,500 steps, 5,000 steps, gradient clip 5, validation "
+        "every 250 steps",
+        hidden_size=256,
+        batch_size=32,
+        optimizer="adam",
+        learning_rate=1e-3,
+        lr_decay=0.5,
+        lr_decay_every=2500,
+        iterations=5000,
+        grad_clip=5.0,
+        validate_every=250,
+        checkpoint_every=250,
+        input_noise_ramp=1000,
+        base_changes={"residual": True},
+        other_optimizer=PAPER_SGD,
+    ),
+    # seconds per run, for the tests: tiny models on synthetic motion
+    "test": Preset(
+        name="test",
+        description="tests only: hidden 8, T = 10, 4 steps of Adam",
+        hidden_size=8,
+        batch_size=4,
+        optimizer="adam",
+        learning_rate=1e-3,
+        lr_decay=1.0,
+        lr_decay_every=1000,
+        iterations=4,
+        grad_clip=5.0,
+        validate_every=2,
+        checkpoint_every=2,
+        log_every=1,
+        n_observed=10,
+        input_noise_ramp=2,
+        base_changes={"residual": True},
+        other_optimizer=PAPER_SGD,
+        model_changes={"erd": {"erd_encoder_sizes": (8,), "erd_decoder_sizes": (8,)}},
+    ),
+}
+CORE = ("zero-velocity", "resgru", "scrnn", "scrnn-residual", "scrnn-left3x3", "scrnn-no-sca")
+
+
+def preset(name: str) -> Preset:
+    if name not in PRESETS:
+        raise ConfigError(f"--preset {name!r}: choose one of {list(PRESETS)}")
+    return PRESETS[name]
+
+
+# --- the runs ------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class StudyRun:
+    """One named run of the study and where its numbers go in the paper's tables."""
+
+    name: str
+    row: str  # the measured row's label; a short and a long run may share one
+    run: RunConfig
+    group: str  # "baseline", "scrnn", "ablation", "order", "reading", "long-term"
+    change: str  # what this run changes, in words
+    compares_with: str | None = None  # the run it differs from by that one change
+    paper_row: str | None = None  # Table 3 row
+    table2_row: str | None = None
+    table4_method: str | None = None
+
+    @property
+    def core(self) -> bool:
+        return self.name in CORE
+
+    @property
+    def term(self) -> str:
+        return "long" if self.run.train.n_future > 10 else "short"
+
+    @property
+    def horizons_ms(self) -> tuple[int, ...]:
+        if self.run.model.model == "zero-velocity":
+            return protocol.HORIZONS_MS
+        from .evaluate import model_horizons
+
+        return model_horizons(self.run.train.n_future)
+
+
+_BASELINES = (  # name, row, Table 3 row, Table 4 method
+    ("zero-velocity", "zero-velocity", None, None),
+    ("erd", "ERD", "ERD [18]", "ERD"),
+    ("lstm3lr", "LSTM-3LR", "LSTM-3LR [18]", "LSTM-3LR"),
+    ("resgru", "Res-GRU", "Res-GRU [1]", "Res-GRU"),
+    ("mhu", "MHU", "MHU [20]", "MHU"),
+)
+_ABLATIONS = (
+    ("no-sca", "SC-RNN w/o SCA"),
+    ("no-skeleton-attention", "SC-RNN w/o skeleton attention"),
+    ("no-joint-attention", "SC-RNN w/o joint attention"),
+)
+_ORDERS = (("id", "ID-based sequence"), ("surrounding", "Surrounding-based sequence"))
+_READINGS = (  # name, model change, words
+    ("scrnn-left3x3", {"spatial_weights": "left3x3"}, "spatial_weights = left3x3"),
+    ("scrnn-literal", {"hidden_reading": "literal"}, "hidden_reading = literal (H = d)"),
+)
+
+
+def _changes_text(changes: Mapping[str, Any]) -> str:
+    return ", ".join(f"{k} = {v}" for k, v in changes.items())
+
+
+def base_name(p: Preset) -> str:
+    """The run the ablations, orders and readings are compared with."""
+    if not p.base_changes:
+        return "scrnn"
+    if dict(p.base_changes) == {"residual": True}:
+        return "scrnn-residual"
+    return "scrnn-base"
+
+
+def study_runs(p: Preset, data: str) -> list[StudyRun]:
+    """Every run of the study under preset ``p``, in the order they run."""
+    short, long_ = p.train_config(data, p.short_future), p.train_config(data, p.long_future)
+    runs = baseline_runs(p, short) + scrnn_runs(p, short) + comparison_runs(p, short)
+    runs += long_runs(p, long_)
+    b = base_name(p)
+    # the comparison base is Table 2's traveling row and one of SC-RNN's rows
+    return [
+        dataclasses.replace(r, table2_row=TRAVELING, paper_row="SC-RNN", table4_method="SC-RNN")
+        if r.name == b
+        else r
+        for r in runs
+    ]
+
+
+TRAVELING = "Traveling-based sequence"
+
+
+def base_row(p: Preset) -> str:
+    return "SC-RNN" if not p.base_changes else f"SC-RNN ({_changes_text(p.base_changes)})"
+
+
+def baseline_runs(p: Preset, short: TrainConfig) -> list[StudyRun]:
+    return [
+        StudyRun(name, row, RunConfig(p.model(name), short), "baseline", "baseline",
+                 paper_row=t3, table4_method=t4)
+        for name, row, t3, t4 in _BASELINES
+    ]  # fmt: skip
+
+
+def scrnn_runs(p: Preset, short: TrainConfig) -> list[StudyRun]:
+    """SC-RNN with the notes' defaults, with residual, and the preset's base if neither."""
+    notes = p.model("scrnn")
+    b = base_name(p)
+    runs = [
+        StudyRun("scrnn", "SC-RNN (notes' defaults)" if p.base_changes else "SC-RNN",
+                 RunConfig(notes, short), "scrnn", "the reading notes' defaults",
+                 paper_row="SC-RNN", table4_method="SC-RNN"),
+        StudyRun("scrnn-residual",
+                 base_row(p) if b == "scrnn-residual" else "SC-RNN (residual = True)",
+                 RunConfig(notes.replace(residual=True), short), "reading", "residual = True",
+                 compares_with="scrnn"),
+    ]  # fmt: skip
+    if b == "scrnn-base":
+        runs.append(StudyRun("scrnn-base", base_row(p),
+                             RunConfig(p.model("scrnn", **p.base_changes), short), "reading",
+                             _changes_text(p.base_changes), compares_with="scrnn"))  # fmt: skip
+    return runs
+
+
+def comparison_runs(p: Preset, short: TrainConfig) -> list[StudyRun]:
+    """Ablations (Table 3), orders (Table 2) and readings: one change of the base each."""
+    base, b = p.model("scrnn", **p.base_changes), base_name(p)
+
+    def one(name, row, group, change, model=base, train=short, **kw):
+        return StudyRun(name, row, RunConfig(model, train), group, change, compares_with=b, **kw)
+
+    runs = [
+        one(f"scrnn-{a}", row, "ablation", f"ablation = {a}", base.replace(ablation=a),
+            paper_row=row)
+        for a, row in _ABLATIONS
+    ]  # fmt: skip
+    runs += [
+        one(f"scrnn-order-{o}", f"SC-RNN, {o} order", "order", f"joint_order = {o}",
+            base.replace(joint_order=o), table2_row=row)
+        for o, row in _ORDERS
+    ]  # fmt: skip
+    runs += [
+        one(name, f"SC-RNN ({words})", "reading", words, base.replace(**changes))
+        for name, changes, words in _READINGS
+    ]
+    runs.append(one("scrnn-mse", "SC-RNN (objective = mse)", "reading",
+                    "objective = mse (no weighted gram term)",
+                    train=short.replace(objective="mse")))  # fmt: skip
+    other = dict(p.other_optimizer)
+    opt = other["optimizer"]
+    words = f"optimizer = {_changes_text(other)}"
+    runs.append(
+        one(f"scrnn-{opt}", f"SC-RNN ({opt})", "reading", words, train=short.replace(**other))
+    )
+    return runs
+
+
+def long_runs(p: Preset, long_: TrainConfig) -> list[StudyRun]:
+    """Long term (T' = 25): the base SC-RNN and Res-GRU."""
+    words = f"T' = {p.long_future}"
+    return [
+        StudyRun("scrnn-long", base_row(p), RunConfig(p.model("scrnn", **p.base_changes), long_),
+                 "long-term", words, paper_row="SC-RNN", table2_row=TRAVELING,
+                 table4_method="SC-RNN"),
+        StudyRun("resgru-long", "Res-GRU", RunConfig(p.model("resgru"), long_), "long-term",
+                 words, paper_row="Res-GRU [1]", table4_method="Res-GRU"),
+    ]  # fmt: skip
+
+
+def select(runs: list[StudyRun], only: Iterable[str] | None) -> list[StudyRun]:
+    """The runs named by ``--only`` (``core`` names the core set), in study order."""
+    if not only:
+        return runs
+    names = set()
+    for n in only:
+        names |= set(CORE) if n == "core" else {n}
+    known = {r.name for r in runs}
+    unknown = sorted(names - known)
+    if unknown:
+        raise ConfigError(
+            f"--only: unknown run(s) {unknown}; the study's runs are {[r.name for r in runs]} "
+            "(or 'core')"
+        )
+    return [r for r in runs if r.name in names]
+
+
+# --- where the study stands -----------------------------------------------------------
+
+
+def read_result(run_dir: Path) -> dict | None:
+    path = run_dir / RESULTS
+    if not path.is_file():
+        return None
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise ConfigError(
+            f"{path}: not readable JSON ({e}); delete it to score the run again"
+        ) from None
+
+
+def check_finished(sr: StudyRun, result: dict, path: Path) -> None:
+    """A finished run is skipped only if it was trained with this run's config."""
+    diffs = [
+        d
+        for d in config_differences(result["config"], sr.run.to_dict())
+        if not d.startswith(IGNORED_ON_SKIP)
+    ]
+    if diffs:
+        raise ConfigError(
+            f"{path}: run {sr.name} finished under another config ("
+            + "; ".join(diffs)
+            + "); use another --out, or delete that folder to run it again"
+        )
+
+
+# --- hardware and commands -----------------------------------------------------------
+
+
+def cpu_name() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def hardware(device: torch.device, world_size: int) -> dict:
+    out = {
+        "cpu": cpu_name(),
+        "cpu_cores": len(os.sched_getaffinity(0))
+        if hasattr(os, "sched_getaffinity")
+        else os.cpu_count(),
+        "torch_threads": torch.get_num_threads(),
+        "processes": world_size,
+        "device": str(device),
+        "torch": torch.__version__,
+        "python": platform.python_version(),
+    }
+    if device.type == "cuda":
+        out["gpu"] = torch.cuda.get_device_name(device)
+    if hasattr(os, "getloadavg"):
+        out["load_average_at_end"] = round(os.getloadavg()[0], 2)
+    return out
+
+
+def command(p: Preset, out: Path, name: str, data: str, world_size: int) -> str:
+    """The command that runs (or continues) this one run of the study."""
+    launch = (
+        ["scrnn"]
+        if world_size == 1
+        else ["torchrun", f"--nproc_per_node={world_size}", "-m", "scrnn_lite.cli"]
+    )
+    args = ["reproduce", "--preset", p.name, "--out", str(out), "--only", name, "--data", data]
+    return shlex.join(launch + args)
+
+
+# --- running -------------------------------------------------------------------------
+
+
+def _segments_seconds(rows: list[dict]) -> float:
+    """Training seconds in a log whose ``elapsed_s`` restarts at every resume."""
+    total, top, last = 0.0, 0.0, -1.0
+    for r in rows:
+        e = r.get("elapsed_s")
+        if e is None:
+            continue
+        if e < last:
+            total, top = total + top, 0.0
+        top, last = max(top, e), e
+    return total + top
+
+
+def _earlier_seconds(run_dir: Path) -> tuple[int, float]:
+    """(step, training seconds) that an unfinished run has behind it."""
+    last = run_dir / LAST
+    if not last.is_file():
+        return 0, 0.0
+    step = int(load_checkpoint(last)["step"])
+    log = run_dir / "log.jsonl"
+    rows = (
+        [json.loads(x) for x in log.read_text().splitlines() if x.strip()] if log.is_file() else []
+    )
+    return step, _segments_seconds([r for r in rows if r["step"] <= step])
+
+
+def _result_json(r: protocol.ProtocolResult) -> dict:
+    """A protocol result without the window starts (the protocol fixes them), with curves."""
+    return {
+        "subject": r.subject,
+        "windows": r.windows,
+        "metric": r.metric,
+        "horizons_ms": list(r.horizons_ms),
+        "actions": {a: {str(ms): v for ms, v in vals.items()} for a, vals in r.actions.items()},
+        "average": {str(ms): v for ms, v in r.average.items()},
+        "curves": {a: [round(float(v), 6) for v in c] for a, c in r.curves.items()},
+        "unscored": dict(r.unscored),
+    }
+
+
+def _validation_curve(run_dir: Path) -> list[list[float]]:
+    log = run_dir / "log.jsonl"
+    if not log.is_file():
+        return []
+    rows = [json.loads(x) for x in log.read_text().splitlines() if x.strip()]
+    return [[r["step"], r["val_error"]] for r in rows if "val_error" in r]
+
+
+class Study:
+    """A preset's runs in one output folder, on one dataset."""
+
+    def __init__(
+        self,
+        p: Preset,
+        out: str | os.PathLike,
+        data: str,
+        dataset=None,
+        progress: bool = True,
+        say=print,
+    ):
+        from data_tools.dataset import open_dataset
+
+        self.preset, self.out = p, Path(out)
+        self.data = data if data == "synthetic" else str(Path(data).resolve())
+        self.dataset = dataset if dataset is not None else open_dataset(self.data)
+        self.runs = study_runs(p, self.data)
+        self.progress, self.say = progress, say
+        self.rank = int(os.environ.get("RANK", "0"))
+        self.world_size = int(os.environ.get("WORLD_SIZE", "1"))
+        self._windows: dict[tuple[int, str], protocol.ProtocolWindows] = {}
+
+    @property
+    def test_subject(self) -> int:
+        subjects = self.dataset.subjects
+        if TEST_SUBJECT in subjects:
+            return TEST_SUBJECT
+        if VALIDATION_SUBJECT in subjects:
+            return VALIDATION_SUBJECT
+        raise DataError(
+            f"{self.dataset.root}: neither S{TEST_SUBJECT} nor S{VALIDATION_SUBJECT} to score "
+            f"on (subjects present: {subjects})"
+        )
+
+    def windows(self, name: str) -> protocol.ProtocolWindows:
+        key = (self.test_subject, name)
+        if key not in self._windows:
+            self._windows[key] = protocol.load_windows(self.dataset, self.test_subject, None, name)
+        return self._windows[key]
+
+    # --- one run ---
+
+    def status(self, sr: StudyRun) -> str:
+        """The run's state: "finished", "unfinished" (a checkpoint to resume) or "new"."""
+        run_dir = self.out / sr.name
+        result = read_result(run_dir)
+        if result is not None:
+            check_finished(sr, result, run_dir / RESULTS)
+            return "finished"
+        return "unfinished" if (run_dir / LAST).is_file() else "new"
+
+    def train_one(self, sr: StudyRun) -> tuple[float, int]:
+        """Train (or continue) one run; returns (training seconds in all, resumed step)."""
+        from .train import train
+
+        run_dir = self.out / sr.name
+        resumed_at, before = _earlier_seconds(run_dir)
+        t0 = time.perf_counter()
+        train(
+            sr.run,
+            run_dir,
+            resume=(run_dir / LAST).is_file(),
+            progress=self.progress and self.rank == 0,
+            dataset=self.dataset,
+        )
+        return before + time.perf_counter() - t0, resumed_at
+
+    def score_one(self, sr: StudyRun) -> dict:
+        """The test subject's scores of the run's selected checkpoint, every window set."""
+        from .evaluate import evaluate, load_run
+        from .train import resolve_device
+
+        device = resolve_device(sr.run.train.device)
+        loaded = load_run(self.out / sr.name, device=device)
+        predictor = loaded.predictor(device)
+        scores = {}
+        for name in self.preset.windows:
+            res = evaluate(
+                predictor,
+                None,
+                horizons_ms=sr.horizons_ms,
+                name=sr.row,
+                protocol_windows=self.windows(name),
+            )
+            scores[name] = {m: _result_json(r) for m, r in res.items()}
+        ckpt = loaded.checkpoint
+        return {
+            "checkpoint": Path(ckpt["path"]).name,
+            "step": int(ckpt["step"]),
+            "scores": scores,
+        }
+
+    def result_of(
+        self, sr: StudyRun, train_s: float, resumed_at: int, scored: dict, score_s: float
+    ) -> dict:
+        t = sr.run.train
+        trained = sr.run.model.model != "zero-velocity"
+        steps = t.iterations if trained else 0
+        curve = _validation_curve(self.out / sr.name)
+        best = min(curve, key=lambda x: x[1]) if curve else None
+        from .train import resolve_device
+
+        device = resolve_device(t.device)
+        subject = self.test_subject
+        return {
+            "name": sr.name,
+            "row": sr.row,
+            "group": sr.group,
+            "core": sr.core,
+            "change": sr.change,
+            "compares_with": sr.compares_with,
+            "paper_row": sr.paper_row,
+            "table2_row": sr.table2_row,
+            "table4_method": sr.table4_method,
+            "term": sr.term,
+            "preset": self.preset.name,
+            "config": sr.run.to_dict(),
+            "budget": {
+                "steps": steps,
+                "batch_size_per_process": t.batch_size,
+                "processes": self.world_size,
+                "sequences": steps * t.batch_size * self.world_size,
+                "optimizer": t.optimizer,
+                "learning_rate": t.learning_rate,
+                "lr_decay": t.lr_decay,
+                "lr_decay_every": t.lr_decay_every,
+                "grad_clip": t.grad_clip,
+                "hidden_size": sr.run.model.hidden_size,
+            },
+            "training": {
+                "wall_s": round(train_s, 1),
+                "resumed_at_step": resumed_at or None,
+                "validation_subject": t.validation_subject,
+                "best_step": best[0] if best else None,
+                "best_val_error": best[1] if best else None,
+                "validation": curve,
+            },
+            "scoring": {
+                "wall_s": round(score_s, 1),
+                "subject": subject,
+                "subject_role": "test" if subject == TEST_SUBJECT else "validation",
+                **scored,
+            },
+            "hardware": hardware(device, self.world_size),
+            "command": command(self.preset, self.out, sr.name, self.data, self.world_size),
+        }
+
+    # --- all runs ---
+
+    def _agree(self, value):
+        """Process 0's value on every process (its view of the folder decides)."""
+        if self.world_size == 1:
+            return value
+        import torch.distributed as dist
+
+        box = [value]
+        dist.broadcast_object_list(box, src=0)
+        return box[0]
+
+    def run(self, only: Iterable[str] | None = None) -> dict:
+        """Run the selected runs (skipping finished ones), then write the report."""
+        todo = select(self.runs, only)
+        failed = {}
+        for i, sr in enumerate(todo, 1):
+            state = self._agree(self.status(sr) if self.rank == 0 else None)
+            head = f"[{i}/{len(todo)}] {sr.name}"
+            if state == "finished":
+                self._say(f"{head}: finished already ({self.out / sr.name / RESULTS}); skipped")
+                continue
+            self._say(
+                f"{head}: {sr.row}; {sr.change}; "
+                + (
+                    "continuing from its last checkpoint"
+                    if state == "unfinished"
+                    else f"{sr.run.train.iterations} steps of batch {sr.run.train.batch_size}"
+                )
+            )
+            try:
+                train_s, resumed_at = self.train_one(sr)
+            except TrainingStopped as e:
+                failed[sr.name] = str(e)
+                if self.rank == 0:
+                    (self.out / sr.name / FAILED).write_text(json.dumps({"error": str(e)}))
+                self._say(f"{head}: stopped: {e}")
+                continue
+            if self.rank == 0:
+                (self.out / sr.name / FAILED).unlink(missing_ok=True)
+                t0 = time.perf_counter()
+                scored = self.score_one(sr)
+                result = self.result_of(sr, train_s, resumed_at, scored, time.perf_counter() - t0)
+                (self.out / sr.name / RESULTS).write_text(json.dumps(result, indent=1))
+                self._say(f"{head}: {finished_line(result)}")
+        if self.rank == 0:
+            from .reproduce_report import write_report
+
+            paths = write_report(self)
+            self._say(f"wrote {paths[0]} (with {paths[1].name} and {len(paths) - 2} plots)")
+        return failed
+
+    def _say(self, msg: str) -> None:
+        if self.rank == 0:
+            self.say(msg)
+
+    def results(self) -> dict[str, dict]:
+        """The finished runs' results, by name, in study order."""
+        out = {}
+        for sr in self.runs:
+            r = read_result(self.out / sr.name)
+            if r is not None:
+                out[sr.name] = r
+        return out
+
+
+def _fmt_s(seconds: float) -> str:
+    return f"{seconds:.0f} s" if seconds < 120 else f"{seconds / 60:.1f} min"
+
+
+def finished_line(result: dict) -> str:
+    """One line for a finished run: wall time, selected step, the scores."""
+    tr, sc = result["training"], result["scoring"]
+    eu = sc["scores"]["srnn8"]["euler"]["average"]
+    scores = " ".join(f"{ms}ms {v:.3f}" for ms, v in eu.items())
+    best = (
+        f"best S{tr['validation_subject']} {tr['best_val_error']:.3f} rad at step "
+        f"{tr['best_step']}; "
+        if tr["best_val_error"] is not None
+        else ""
+    )
+    return (
+        f"done: trained in {_fmt_s(tr['wall_s'])}, {best}S{sc['subject']} ({sc['subject_role']}) "
+        f"srnn8 {scores}"
+    )
+
+
+def init_distributed() -> bool:
+    """Under torchrun: one process group for the whole study (each run joins it)."""
+    import torch.distributed as dist
+
+    if int(os.environ.get("WORLD_SIZE", "1")) <= 1 or dist.is_initialized():
+        return False
+    backend = "nccl" if torch.cuda.is_available() else "gloo"
+    # process 0 scores each run while the others wait: a generous timeout
+    dist.init_process_group(backend=backend, timeout=timedelta(hours=6))
+    return True
+
+
+def reproduce(
+    preset_name: str,
+    out: str | os.PathLike,
+    data: str,
+    only=None,
+    dataset=None,
+    progress: bool = True,
+    say=print,
+) -> dict:
+    """Run the study (``only``: some of its runs) into ``out``; returns the failed runs."""
+    started = init_distributed()
+    try:
+        study = Study(preset(preset_name), out, data, dataset=dataset, progress=progress, say=say)
+        return study.run(only)
+    finally:
+        if started:
+            import torch.distributed as dist
+
+            dist.destroy_process_group()

@@ -1,0 +1,565 @@
+"""The report of ``scrnn reproduce``: ``report.md``, ``results.json`` and the plots.
+
+Written from the finished runs' ``DIR/<run>/results.json`` alone, so it can be
+rebuilt at any time (``write_report``) and the small files can be committed without
+the run folders. The paper's rows (``scrnn_lite/paper_tables.json``, as printed) sit
+beside the measured ones in the paper's layout: Table 3 (average over actions), Table 2
+(joint orders) and Table 4 (per action); then the readings each against the run it
+changes, srnn8 against srnn256, MPJPE, and every run's budget, wall time, hardware and
+command.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+
+import numpy as np
+
+from data_tools import protocol
+from data_tools.h36m import ACTIONS
+
+from .evaluate import paper_tables
+
+SHORT = protocol.SHORT_TERM_MS
+LONG = protocol.LONG_TERM_MS
+ALL = protocol.HORIZONS_MS
+TABLE2_MS = (80, 400, 720, 1000)
+TABLE4_METHODS = ("ERD", "LSTM-3LR", "Res-GRU", "MHU", "SC-RNN")
+PLOTS = (
+    "errors_average.png",
+    "errors_per_action.png",
+    "errors_scrnn.png",
+    "windows.png",
+    "mpjpe.png",
+    "validation.png",
+)
+
+
+# --- reading results -----------------------------------------------------------------
+
+
+def average(result: dict, windows: str = "srnn8", metric: str = "euler") -> dict[int, float]:
+    """A run's average over actions at its horizons: {ms: value}."""
+    scores = result["scoring"]["scores"].get(windows, {}).get(metric)
+    if not scores:
+        return {}
+    return {int(ms): v for ms, v in scores["average"].items()}
+
+
+def per_action(result: dict, action: str, windows: str = "srnn8") -> dict[int, float]:
+    vals = result["scoring"]["scores"][windows]["euler"]["actions"].get(action)
+    return {int(ms): v for ms, v in vals.items()} if vals else {}
+
+
+def n_actions(result: dict, windows: str = "srnn8") -> int:
+    return len(result["scoring"]["scores"][windows]["euler"]["actions"])
+
+
+def merged(results: Iterable[dict], key: str, value, **kw) -> dict[str, dict[int, float]]:
+    """Measured rows whose ``key`` is ``value``: label -> values, a short-term and a
+    long-term run of the same label filling one row."""
+    rows: dict[str, dict[int, float]] = {}
+    for r in results:
+        if r.get(key) == value:
+            rows.setdefault(r["row"], {}).update(average(r, **kw))
+    return rows
+
+
+def mean_of(vals: Mapping[int, float], horizons: Iterable[int]) -> float | None:
+    got = [vals[ms] for ms in horizons if ms in vals]
+    return float(np.mean(got)) if got else None
+
+
+# --- markdown ------------------------------------------------------------------------
+
+
+def _cell(v, digits: int = 2) -> str:
+    return "-" if v is None else f"{v:.{digits}f}"
+
+
+def _row(cells: Iterable[str]) -> str:
+    return "| " + " | ".join(cells) + " |"
+
+
+def _table(head: list[str], rows: list[list[str]], right_from: int = 1) -> list[str]:
+    rule = ["---" if i < right_from else "---:" for i in range(len(head))]
+    return [_row(head), _row(rule), *(_row(r) for r in rows)]
+
+
+def subject_words(subject: int, role: str) -> str:
+    if role == "test":
+        return f"S{subject} (the test subject)"
+    return (
+        f"S{subject}, the validation subject, which also selected the checkpoints (S5, the "
+        "paper's test subject, is not in this data): these scores are not held-out"
+    )
+
+
+def table3(results: list[dict], paper: dict, subject: int) -> list[str]:
+    head = ["method", "source", *(f"{ms}ms" for ms in ALL)]
+    rows = []
+    for label, vals in merged(results, "group", "baseline").items():
+        if label == "zero-velocity":
+            rows.append([label, f"measured, S{subject}", *(_cell(vals.get(ms)) for ms in ALL)])
+    for paper_row, pvals in paper["table3"].items():
+        rows.append([f"**{paper_row}**", "paper, S5", *(_cell(pvals.get(str(ms))) for ms in ALL)])
+        for label, vals in merged(results, "paper_row", paper_row).items():
+            rows.append([label, f"measured, S{subject}", *(_cell(vals.get(ms)) for ms in ALL)])
+    return _table(head, rows, right_from=2)
+
+
+def table2(results: list[dict], paper: dict, subject: int) -> list[str]:
+    head = ["strategy", "source", *(f"{ms}ms" for ms in TABLE2_MS)]
+    rows = []
+    for strategy, pvals in paper["table2"].items():
+        rows.append(
+            [f"**{strategy}**", "paper, S5", *(_cell(pvals.get(str(ms))) for ms in TABLE2_MS)]
+        )
+        runs = [r for r in results if r.get("table2_row") == strategy]
+        vals: dict[int, float] = {}
+        for r in runs:
+            vals.update(average(r))
+        if runs:
+            rows.append(
+                [
+                    ", ".join(r["name"] for r in runs),
+                    f"measured, S{subject}",
+                    *(_cell(vals.get(ms)) for ms in TABLE2_MS),
+                ]
+            )
+    return _table(head, rows, right_from=2)
+
+
+def table4(results: list[dict], paper: dict, subject: int) -> list[str]:
+    head = ["action", "method", "source", *(f"{ms}ms" for ms in ALL)]
+    measured_actions = {
+        a for r in results for a in r["scoring"]["scores"]["srnn8"]["euler"]["actions"]
+    }
+    actions = [
+        a
+        for a in ACTIONS
+        if a in measured_actions or any(a in paper["table4"][m] for m in TABLE4_METHODS)
+    ]
+    zv_paper = paper["zero_velocity_martinez2017"]
+    rows = []
+    for a in actions:
+        for r in results:
+            if r["name"] == "zero-velocity":
+                vals = per_action(r, a)
+                rows.append(
+                    [
+                        a,
+                        "zero-velocity",
+                        f"measured, S{subject}",
+                        *(_cell(vals.get(ms)) for ms in ALL),
+                    ]
+                )
+        if a in zv_paper:
+            rows.append(
+                [
+                    a,
+                    "zero-velocity",
+                    "Martinez 2017, S5",
+                    *(_cell(zv_paper[a].get(str(ms))) for ms in ALL),
+                ]
+            )
+        for m in TABLE4_METHODS:
+            pv = paper["table4"][m].get(a)
+            if pv:
+                rows.append([a, f"**{m}**", "paper, S5", *(_cell(pv.get(str(ms))) for ms in ALL)])
+            labels: dict[str, dict[int, float]] = {}
+            for r in results:
+                if r.get("table4_method") == m:
+                    labels.setdefault(r["row"], {}).update(per_action(r, a))
+            for label, vals in labels.items():
+                if vals:
+                    rows.append(
+                        [a, label, f"measured, S{subject}", *(_cell(vals.get(ms)) for ms in ALL)]
+                    )
+    return _table(head, rows, right_from=3)
+
+
+def readings(results: dict[str, dict]) -> list[str]:
+    """Each run beside the run it changes by one switch: mean over its horizons."""
+    head = [
+        "run",
+        "change",
+        "compared with",
+        *(f"{ms}ms" for ms in SHORT),
+        "mean srnn8",
+        "change srnn8",
+        "mean srnn256",
+        "change srnn256",
+    ]
+    rows = []
+    for r in results.values():
+        other = results.get(r.get("compares_with") or "")
+        if other is None or r["term"] != "short":
+            continue
+        a8, b8 = average(r), average(other)
+        a256, b256 = average(r, "srnn256"), average(other, "srnn256")
+        m8, o8 = mean_of(a8, SHORT), mean_of(b8, SHORT)
+        m256, o256 = mean_of(a256, SHORT), mean_of(b256, SHORT)
+        rows.append(
+            [
+                r["name"],
+                r["change"],
+                other["name"],
+                *(_cell(a8.get(ms), 3) for ms in SHORT),
+                _cell(m8, 3),
+                _signed(m8, o8),
+                _cell(m256, 3),
+                _signed(m256, o256),
+            ]
+        )
+    return _table(head, rows, right_from=3)
+
+
+def _signed(a, b) -> str:
+    return "-" if a is None or b is None else f"{a - b:+.3f}"
+
+
+def windows_table(results: dict[str, dict], metric: str = "euler") -> list[str]:
+    digits = 2 if metric == "euler" else 1
+    head = ["run", "windows", *(f"{ms}ms" for ms in ALL)]
+    rows = []
+    for r in results.values():
+        for w in ("srnn8", "srnn256"):
+            vals = average(r, w, metric)
+            if vals:
+                rows.append([r["name"], w, *(_cell(vals.get(ms), digits) for ms in ALL)])
+    return _table(head, rows, right_from=2)
+
+
+def _minutes(seconds) -> str:
+    return "-" if seconds is None else f"{seconds / 60:.1f}"
+
+
+def runs_table(results: dict[str, dict]) -> list[str]:
+    head = [
+        "run",
+        "core",
+        "steps",
+        "batch x processes",
+        "sequences",
+        "optimiser, lr",
+        "hidden",
+        "best step",
+        "best val (rad)",
+        "training (min)",
+        "scoring (min)",
+        "hardware",
+    ]
+    rows = []
+    for r in results.values():
+        b, t, h = r["budget"], r["training"], r["hardware"]
+        hw = f"{h['cpu']}, {h['cpu_cores']} cores, {h['torch_threads']} threads, {h['device']}"
+        if "gpu" in h:
+            hw += f" ({h['gpu']})"
+        if "load_average_at_end" in h:
+            hw += f", load {h['load_average_at_end']}"
+        rows.append(
+            [
+                r["name"],
+                "yes" if r["core"] else "",
+                str(b["steps"]),
+                f"{b['batch_size_per_process']} x {b['processes']}",
+                str(b["sequences"]),
+                f"{b['optimizer']}, {b['learning_rate']:g}",
+                str(b["hidden_size"]),
+                str(t["best_step"] if t["best_step"] is not None else "-"),
+                _cell(t["best_val_error"], 3),
+                _minutes(t["wall_s"]),
+                _minutes(r["scoring"]["wall_s"]),
+                hw,
+            ]
+        )
+    return _table(head, rows, right_from=1)
+
+
+def not_run(study, results: dict[str, dict]) -> list[str]:
+    from .reproduce import FAILED, command
+
+    lines = []
+    for sr in study.runs:
+        if sr.name in results:
+            continue
+        failed = study.out / sr.name / FAILED
+        why = ""
+        if failed.is_file():
+            why = " (stopped: " + json.loads(failed.read_text())["error"] + ")"
+        cmd = command(study.preset, study.out, sr.name, study.data, study.world_size)
+        lines.append(f"- `{sr.name}`: {sr.row}; {sr.change}{why}  \n  `{cmd}`")
+    return lines or ["Every run of the study has finished."]
+
+
+def base_words(p) -> str:
+    if not p.base_changes:
+        return " (the reading notes' defaults)"
+    changes = ", ".join(f"{k} = {v}" for k, v in p.base_changes.items())
+    return (
+        f": the notes' defaults with {changes}, the base this preset names for its budget "
+        "(compare `scrnn`, the notes' defaults, with it)"
+    )
+
+
+def render(study, results: dict[str, dict]) -> str:
+    from .reproduce import base_name
+
+    p = study.preset
+    paper = paper_tables()
+    listed = list(results.values())
+    subject = study.test_subject
+    role = "test" if subject == 5 else "validation"
+    n = max((n_actions(r) for r in listed), default=0)
+    base = base_name(p)
+    lines = [
+        f"# Reproduction of SC-RNN's tables: preset `{p.name}`",
+        "",
+        f"Preset: {p.description}. Every run trains on S1, S6, S7, S8, S9 and keeps the "
+        "checkpoint with the lowest validation error on S11 (mean Euler-angle error over "
+        "its horizons, srnn8). Data: "
+        f"`{study.data}`.",
+        "",
+        f"Scored on {subject_words(subject, role)}; {n} actions scored (those the data "
+        "holds both sub-sequences of). The paper reports S5, 8 windows, 15 actions "
+        "(Table 4 lists 14). Short-term columns (80-400 ms) come from T' = "
+        f"{p.short_future} models, long-term columns (560-1000 ms) from T' = "
+        f'{p.long_future} models (reading notes item 11, "separate").',
+        "",
+        f"Ablations, orders and readings each change one switch of `{base}`" + base_words(p) + ".",
+        "",
+        f"Finished runs: {len(results)} of {len(study.runs)}.",
+        "",
+        "## Table 3: average over actions (Euler-angle error, rad, srnn8)",
+        "",
+        *table3(listed, paper, subject),
+        "",
+        "## Table 2: joint orders (rad, srnn8)",
+        "",
+        "The paper's \"720ms\" column equals its Table 3's 560 ms value (reading notes, "
+        "item 12, inconsistency 3); it is shown as printed, the measured value is at 720 ms.",
+        "",
+        *table2(listed, paper, subject),
+        "",
+        "## Readings that matter (rad, srnn8 unless marked)",
+        "",
+        'Each run beside the run it differs from by one switch; "change" is its mean over '
+        "80-400 ms minus the other's (negative: better).",
+        "",
+        *readings(results),
+        "",
+        "## 8 against 256 windows (rad)",
+        "",
+        *windows_table(results),
+        "",
+        "## MPJPE (mm)",
+        "",
+        *windows_table(results, "mpjpe_mm"),
+        "",
+        "## Table 4: per action (rad, srnn8)",
+        "",
+        *table4(listed, paper, subject),
+        "",
+        "## Plots",
+        "",
+        *(f"![{name}]({name})" for name in PLOTS if (study.out / name).is_file()),
+        "",
+        "## Runs: budget, wall time, hardware",
+        "",
+        *runs_table(results),
+        "",
+        "Commands (each runs or continues one run; the whole study: leave out `--only`):",
+        "",
+        "```",
+        *(r["command"] for r in results.values()),
+        "```",
+        "",
+        "## Not run",
+        "",
+        *not_run(study, results),
+        "",
+    ]
+    return "\n".join(lines)
+
+
+# --- plots ---------------------------------------------------------------------------
+
+
+def protocol_result(result: dict, windows: str = "srnn8", metric: str = "euler"):
+    """A run's score rebuilt as a :class:`data_tools.protocol.ProtocolResult`."""
+    s = result["scoring"]["scores"][windows][metric]
+    return protocol.ProtocolResult(
+        s["subject"],
+        s["windows"],
+        s["metric"],
+        tuple(s["horizons_ms"]),
+        {a: {int(ms): v for ms, v in vals.items()} for a, vals in s["actions"].items()},
+        {},
+        dict(s["unscored"]),
+        curves={a: np.asarray(c) for a, c in s["curves"].items()},
+        name=result["name"],
+    )
+
+
+def main_runs(results: dict[str, dict], base: str) -> dict[str, dict]:
+    """Baselines, SC-RNN, its comparison base and the long-term runs."""
+    return {
+        k: r
+        for k, r in results.items()
+        if r["group"] in ("baseline", "scrnn", "long-term") or k == base
+    }
+
+
+def scrnn_runs(results: dict[str, dict]) -> dict[str, dict]:
+    return {k: r for k, r in results.items() if k.startswith("scrnn") and r["term"] == "short"}
+
+
+def _save(fig, path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    fig.savefig(path, dpi=100, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+def plot_averages(results: dict[str, dict], path: Path, metric: str = "euler", title=""):
+    from .viz import plot_error_curves
+
+    ax = plot_error_curves({k: protocol_result(r, metric=metric) for k, r in results.items()})
+    if title:
+        ax.set_title(title)
+    return _save(ax.figure, path)
+
+
+def plot_per_action(results: dict[str, dict], path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    actions = [
+        a
+        for a in ACTIONS
+        if any(a in r["scoring"]["scores"]["srnn8"]["euler"]["curves"] for r in results.values())
+    ]
+    cols = 4
+    rows = max(1, -(-len(actions) // cols))
+    fig, axes = plt.subplots(
+        rows, cols, figsize=(4 * cols, 3 * rows), squeeze=False, layout="constrained"
+    )
+    for ax, a in zip(axes.flat, actions):
+        for name, r in results.items():
+            c = r["scoring"]["scores"]["srnn8"]["euler"]["curves"].get(a)
+            if c:
+                ax.plot(protocol.FRAME_MS * np.arange(1, len(c) + 1), c, lw=1.2, label=name)
+        ax.set_title(a)
+        ax.set_xlabel("ms")
+        ax.grid(alpha=0.3)
+    for ax in list(axes.flat)[len(actions) :]:
+        ax.axis("off")
+    axes.flat[0].set_ylabel("Euler-angle error (rad)")
+    axes.flat[0].legend(fontsize=7)
+    fig.suptitle("error against prediction time, per action (srnn8)")
+    return _save(fig, path)
+
+
+def plot_windows(results: dict[str, dict], path: Path) -> Path:
+    """Each run's average at each horizon: srnn8 (x) against srnn256 (y)."""
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5, 5))
+    top = 0.0
+    for name, r in results.items():
+        a8, a256 = average(r), average(r, "srnn256")
+        hs = [ms for ms in a8 if ms in a256]
+        if hs:
+            ax.scatter([a8[ms] for ms in hs], [a256[ms] for ms in hs], s=14, label=name)
+            top = max(top, *(a8[ms] for ms in hs), *(a256[ms] for ms in hs))
+    ax.plot([0, top * 1.05], [0, top * 1.05], color="grey", lw=0.8)
+    ax.set_xlabel("srnn8 (rad)")
+    ax.set_ylabel("srnn256 (rad)")
+    ax.set_title("8 against 256 windows: average at each horizon")
+    ax.legend(fontsize=7)
+    return _save(fig, path)
+
+
+def plot_validation(results: dict[str, dict], path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for name, r in results.items():
+        curve = r["training"]["validation"]
+        if name == "zero-velocity" and curve:
+            ax.axhline(curve[0][1], color="black", ls="--", lw=1, label=name)
+        elif len(curve) > 1:
+            ax.plot([c[0] for c in curve], [c[1] for c in curve], marker="o", ms=2, label=name)
+    ax.set_xlabel("step")
+    ax.set_ylabel("validation error (rad, mean over horizons)")
+    ax.set_title("validation on S11 during training")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    return _save(fig, path)
+
+
+def write_plots(study, results: dict[str, dict]) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    out, paths = study.out, []
+    if not results:
+        return paths
+    from .reproduce import base_name
+
+    main = main_runs(results, base_name(study.preset))
+    if main:
+        paths.append(
+            plot_averages(
+                main,
+                out / "errors_average.png",
+                title="error against prediction time, mean over actions",
+            )
+        )
+        paths.append(plot_per_action(main, out / "errors_per_action.png"))
+        paths.append(
+            plot_averages(
+                main,
+                out / "mpjpe.png",
+                metric="mpjpe_mm",
+                title="MPJPE against prediction time (srnn8)",
+            )
+        )
+    scrnn = scrnn_runs(results)
+    if scrnn:
+        paths.append(
+            plot_averages(
+                scrnn, out / "errors_scrnn.png", title="SC-RNN: ablations, orders, readings"
+            )
+        )
+    paths.append(plot_windows(results, out / "windows.png"))
+    paths.append(plot_validation(results, out / "validation.png"))
+    return paths
+
+
+def summary(study, results: dict[str, dict]) -> dict:
+    subject = study.test_subject
+    return {
+        "preset": dataclasses.asdict(study.preset),
+        "data": study.data,
+        "subject": subject,
+        "subject_role": "test" if subject == 5 else "validation",
+        "runs": results,
+        "not_run": [sr.name for sr in study.runs if sr.name not in results],
+    }
+
+
+def write_report(study) -> list[Path]:
+    """Write ``report.md``, ``results.json`` and the plots into the study's folder."""
+    study.out.mkdir(parents=True, exist_ok=True)
+    results = study.results()
+    paths = write_plots(study, results)
+    report = study.out / "report.md"
+    report.write_text(render(study, results))
+    js = study.out / "results.json"
+    js.write_text(json.dumps(summary(study, results), indent=1))
+    return [report, js, *paths]

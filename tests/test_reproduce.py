@@ -1,0 +1,444 @@
+"""Tests of ``scrnn reproduce``: the study's runs, the tiny preset end to end on synthetic
+motion, skipping finished runs, resuming unfinished ones, the report's tables beside the
+paper's numbers, and the S11 label when the data has no S5."""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+
+import numpy as np
+import pytest
+import torch
+
+from data_tools import protocol
+from data_tools.dataset import MemoryDataset, open_dataset
+from data_tools.synthetic import generate
+from scrnn_lite.checkpoint import LAST, config_differences, load_checkpoint
+from scrnn_lite.cli import main
+from scrnn_lite.config import RunConfig, TrainConfig, model_config
+from scrnn_lite.evaluate import evaluate, load_run, paper_tables
+from scrnn_lite.registry import build_model
+from scrnn_lite.reproduce import (
+    CORE,
+    PRESETS,
+    RESULTS,
+    _segments_seconds,
+    reproduce,
+    select,
+    study_runs,
+)
+from scrnn_lite.train import train
+
+THREE = "zero-velocity,resgru,scrnn"
+
+
+def run_cli(capsys, *argv) -> tuple[int, str, str]:
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def read(path) -> dict:
+    return json.loads(path.read_text())
+
+
+def runs_by_name(preset: str = "test") -> dict:
+    return {r.name: r for r in study_runs(PRESETS[preset], "synthetic")}
+
+
+@pytest.fixture(scope="module")
+def synthetic():
+    return open_dataset("synthetic")
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory):
+    """The tiny preset's zero-velocity, Res-GRU and SC-RNN on synthetic motion."""
+    out = tmp_path_factory.mktemp("study")
+    argv = ["reproduce", "--preset", "test", "--out", str(out), "--only", THREE]
+    assert main(argv + ["--data", "synthetic", "--quiet"]) == 0
+    return out
+
+
+# --- the runs ------------------------------------------------------------------------
+
+
+def test_the_study_has_every_run_the_issue_lists():
+    names = set(runs_by_name("paper"))
+    assert names == {
+        "zero-velocity",
+        "erd",
+        "lstm3lr",
+        "resgru",
+        "mhu",
+        "scrnn",
+        "scrnn-no-sca",
+        "scrnn-no-skeleton-attention",
+        "scrnn-no-joint-attention",
+        "scrnn-order-id",
+        "scrnn-order-surrounding",
+        "scrnn-residual",
+        "scrnn-left3x3",
+        "scrnn-literal",
+        "scrnn-mse",
+        "scrnn-adam",
+        "scrnn-long",
+        "resgru-long",
+    }
+    # under Adam the optimiser comparison is the paper's SGD
+    assert "scrnn-sgd" in runs_by_name("cpu") and "scrnn-adam" not in runs_by_name("cpu")
+    assert set(CORE) <= names
+
+
+def test_the_paper_preset_is_sec_4_2_with_the_notes_defaults():
+    runs = runs_by_name("paper")
+    assert runs["scrnn"].run.model == model_config("scrnn")
+    assert runs["scrnn"].run.train == TrainConfig(data="synthetic")  # the notes' item 11
+    assert runs["resgru"].run.model == model_config("resgru")
+    assert runs["erd"].run.model.hidden_size == 1000
+    long_ = runs["scrnn-long"].run.train
+    assert long_.n_future == 25 and long_.effective_gram_weight == 0.002
+    assert runs["resgru-long"].run.train.n_future == 25
+
+
+@pytest.mark.parametrize("preset", ["paper", "cpu", "test"])
+def test_each_comparison_changes_one_switch_of_the_run_it_names(preset):
+    runs = runs_by_name(preset)
+    expected = {
+        "scrnn-residual": ["model.residual"],
+        "scrnn-left3x3": ["model.spatial_weights"],
+        "scrnn-literal": ["model.hidden_reading"],
+        "scrnn-mse": ["train.objective"],
+        "scrnn-no-sca": ["model.ablation"],
+        "scrnn-no-skeleton-attention": ["model.ablation"],
+        "scrnn-no-joint-attention": ["model.ablation"],
+        "scrnn-order-id": ["model.joint_order"],
+        "scrnn-order-surrounding": ["model.joint_order"],
+    }
+    for name, keys in expected.items():
+        sr = runs[name]
+        other = runs[sr.compares_with]
+        diffs = config_differences(other.run.to_dict(), sr.run.to_dict())
+        assert [d.split(":")[0] for d in diffs] == keys, (name, diffs)
+    opt = next(r for n, r in runs.items() if n in ("scrnn-sgd", "scrnn-adam"))
+    diffs = config_differences(runs[opt.compares_with].run.to_dict(), opt.run.to_dict())
+    keys = {d.split(":")[0] for d in diffs}
+    assert "train.optimizer" in keys
+    assert keys <= {"train.optimizer", "train.learning_rate", "train.momentum"}
+
+
+def test_the_comparison_base_of_a_preset_that_names_one():
+    runs = runs_by_name("cpu")
+    assert runs["scrnn"].run.model == model_config("scrnn", hidden_size=256)  # notes' defaults
+    assert runs["scrnn-left3x3"].compares_with == "scrnn-residual"
+    assert runs["scrnn-left3x3"].run.model.residual is True
+    assert runs["scrnn-residual"].table2_row == "Traveling-based sequence"
+    assert runs["scrnn-long"].run.model == runs["scrnn-residual"].run.model
+
+
+def test_every_run_of_the_tiny_preset_builds(synthetic):
+    used = np.arange(6, 99)
+    for sr in study_runs(PRESETS["test"], "synthetic"):
+        model = build_model(sr.run.model, used)
+        assert sr.run.model.n_observed == sr.run.train.n_observed == 10, sr.name
+        assert (sum(p.numel() for p in model.parameters()) > 0) == (sr.name != "zero-velocity")
+
+
+def test_only_selects_in_study_order_and_names_unknown_runs():
+    runs = study_runs(PRESETS["test"], "synthetic")
+    assert [r.name for r in select(runs, ["scrnn", "zero-velocity"])] == ["zero-velocity", "scrnn"]
+    core = [r.name for r in select(runs, ["core"])]
+    assert sorted(core) == sorted(CORE) and core == [r.name for r in runs if r.name in CORE]
+    with pytest.raises(Exception, match=r"unknown run\(s\) \['scrnn-foo'\]"):
+        select(runs, ["scrnn-foo"])
+
+
+def test_training_seconds_add_up_over_resumes():
+    rows = [
+        {"step": 1, "elapsed_s": 1.0},
+        {"step": 2, "elapsed_s": 3.0},
+        {"step": 2, "val": 1},
+        {"step": 3, "elapsed_s": 0.5},
+        {"step": 4, "elapsed_s": 1.5},
+    ]
+    assert _segments_seconds(rows) == 4.5
+
+
+# --- end to end ----------------------------------------------------------------------
+
+
+def test_each_run_leaves_its_results_and_a_run_folder(study):
+    for name in THREE.split(","):
+        r = read(study / name / RESULTS)
+        assert r["name"] == name and r["preset"] == "test"
+        assert (study / name / LAST).is_file()
+        assert r["scoring"]["subject"] == 5 and r["scoring"]["subject_role"] == "test"
+        assert set(r["scoring"]["scores"]) == {"srnn8", "srnn256"}
+        assert set(r["scoring"]["scores"]["srnn8"]) == {"euler", "mpjpe_mm"}
+        assert r["command"] == (
+            f"scrnn reproduce --preset test --out {study} --only {name} --data synthetic"
+        )
+    assert read(study / "resgru" / RESULTS)["budget"]["sequences"] == 4 * 4
+    assert read(study / "resgru" / RESULTS)["budget"]["steps"] == 4
+
+
+def test_the_scores_are_those_of_the_selected_checkpoint(study, synthetic):
+    for name in ("resgru", "scrnn"):
+        r = read(study / name / RESULTS)
+        loaded = load_run(study / name)
+        assert r["scoring"]["step"] == loaded.checkpoint["step"]
+        assert r["training"]["best_step"] == loaded.checkpoint["step"]
+        for windows in ("srnn8", "srnn256"):
+            res = evaluate(loaded.predictor(), synthetic, 5, windows, protocol.SHORT_TERM_MS)
+            got = r["scoring"]["scores"][windows]["euler"]["average"]
+            assert got == {str(k): v for k, v in res["euler"].average.items()}
+            got_mm = r["scoring"]["scores"][windows]["mpjpe_mm"]["average"]
+            assert got_mm == {str(k): v for k, v in res["mpjpe_mm"].average.items()}
+
+
+def test_zero_velocity_is_scored_at_every_horizon_as_the_protocol_does(study, synthetic):
+    r = read(study / "zero-velocity" / RESULTS)
+    direct = evaluate(protocol.zero_velocity, synthetic, 5, "srnn8")["euler"].average
+    got = r["scoring"]["scores"]["srnn8"]["euler"]["average"]
+    assert list(got) == [str(ms) for ms in protocol.HORIZONS_MS]
+    for ms, v in direct.items():  # the run's predictor works in float32: normalised frames
+        assert got[str(ms)] == pytest.approx(v, abs=1e-6)
+
+
+def _table_row(report: str, first: str, source: str) -> list[str]:
+    for line in report.splitlines():
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        if len(cells) > 2 and cells[0] == first and cells[1] == source:
+            return cells[2:]
+    raise AssertionError(f"no row {first!r} / {source!r}")
+
+
+def test_the_report_puts_the_papers_rows_beside_the_measured_ones(study):
+    report = (study / "report.md").read_text()
+    paper = paper_tables()
+    for heading in (
+        "## Table 3",
+        "## Table 2",
+        "## Table 4",
+        "## Readings that matter",
+        "## 8 against 256 windows",
+        "## MPJPE",
+        "## Runs",
+        "## Not run",
+    ):
+        assert heading in report
+    t3 = paper["table3"]["Res-GRU [1]"]
+    assert _table_row(report, "**Res-GRU [1]**", "paper, S5") == [
+        f"{t3[str(ms)]:.2f}" for ms in protocol.HORIZONS_MS
+    ]
+    measured = read(study / "resgru" / RESULTS)["scoring"]["scores"]["srnn8"]["euler"]["average"]
+    assert _table_row(report, "Res-GRU", "measured, S5") == [
+        f"{measured[str(ms)]:.2f}" if str(ms) in measured else "-" for ms in protocol.HORIZONS_MS
+    ]
+    t2 = paper["table2"]["ID-based sequence"]
+    assert _table_row(report, "**ID-based sequence**", "paper, S5") == [
+        f"{t2[str(ms)]:.2f}" for ms in (80, 400, 720, 1000)
+    ]
+    # Table 4: action, method, source, values
+    walking = paper["table4"]["SC-RNN"]["walking"]
+    row = next(
+        line
+        for line in report.splitlines()
+        if line.startswith("| walking | **SC-RNN** | paper, S5 |")
+    )
+    assert row.split("|")[4:-1] == [f" {walking[str(ms)]:.2f} " for ms in protocol.HORIZONS_MS]
+    sc = read(study / "scrnn" / RESULTS)["scoring"]["scores"]["srnn8"]["euler"]["actions"]
+    row = next(
+        line
+        for line in report.splitlines()
+        if line.startswith("| walking | SC-RNN (notes' defaults) | measured, S5 |")
+    )
+    assert row.split("|")[4:8] == [f" {sc['walking'][str(ms)]:.2f} " for ms in (80, 160, 320, 400)]
+    zv = paper["zero_velocity_martinez2017"]["walking"]
+    row = next(
+        line
+        for line in report.splitlines()
+        if line.startswith("| walking | zero-velocity | Martinez 2017, S5 |")
+    )
+    assert row.split("|")[4:8] == [f" {zv[str(ms)]:.2f} " for ms in (80, 160, 320, 400)]
+
+
+def test_the_report_lists_the_runs_not_run_with_their_commands(study):
+    report = (study / "report.md").read_text()
+    tail = report.split("## Not run", 1)[1]
+    for sr in study_runs(PRESETS["test"], "synthetic"):
+        cmd = f"scrnn reproduce --preset test --out {study} --only {sr.name} --data synthetic"
+        assert (f"`{cmd}`" in tail) == (sr.name not in THREE.split(",")), sr.name
+    summary = read(study / "results.json")
+    assert sorted(summary["runs"]) == sorted(THREE.split(","))
+    assert summary["subject"] == 5 and summary["subject_role"] == "test"
+    for plot in (
+        "errors_average.png",
+        "errors_per_action.png",
+        "windows.png",
+        "mpjpe.png",
+        "validation.png",
+        "errors_scrnn.png",
+    ):
+        assert (study / plot).stat().st_size > 1000
+        assert f"]({plot})" in report
+
+
+def test_the_readings_table_compares_with_the_named_run(study, tmp_path):
+    out = tmp_path / "s"
+    shutil.copytree(study, out)
+    argv = ["reproduce", "--preset", "test", "--out", out, "--only", "scrnn-residual"]
+    assert main([str(a) for a in argv] + ["--data", "synthetic", "--quiet"]) == 0
+    report = (out / "report.md").read_text()
+    section = report.split("## Readings that matter", 1)[1].split("\n## ", 1)[0]
+    row = next(line for line in section.splitlines() if line.startswith("| scrnn-residual |"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    scores = [read(out / n / RESULTS)["scoring"]["scores"] for n in ("scrnn-residual", "scrnn")]
+    m8 = [np.mean(list(s["srnn8"]["euler"]["average"].values())) for s in scores]
+    m256 = [np.mean(list(s["srnn256"]["euler"]["average"].values())) for s in scores]
+    assert cells[:3] == ["scrnn-residual", "residual = True", "scrnn"]
+    assert cells[7:] == [f"{m8[0]:.3f}", f"{m8[0] - m8[1]:+.3f}", f"{m256[0]:.3f}",
+                         f"{m256[0] - m256[1]:+.3f}"]  # fmt: skip
+
+
+# --- skip and resume -----------------------------------------------------------------
+
+
+def test_a_finished_run_is_skipped_not_retrained(study, capsys):
+    before = {
+        n: (
+            (study / n / "log.jsonl").read_bytes(),
+            (study / n / LAST).stat().st_mtime_ns,
+            (study / n / RESULTS).read_bytes(),
+        )
+        for n in THREE.split(",")
+    }
+    code, out, _ = run_cli(
+        capsys,
+        "reproduce",
+        "--preset",
+        "test",
+        "--out",
+        study,
+        "--only",
+        THREE,
+        "--data",
+        "synthetic",
+        "--quiet",
+    )
+    assert code == 0
+    for i, n in enumerate(THREE.split(","), 1):
+        assert f"[{i}/3] {n}: finished already" in out
+        after = (
+            (study / n / "log.jsonl").read_bytes(),
+            (study / n / LAST).stat().st_mtime_ns,
+            (study / n / RESULTS).read_bytes(),
+        )
+        assert after == before[n], n
+
+
+def test_an_unfinished_run_continues_from_its_checkpoint(tmp_path, capsys, synthetic):
+    sr = runs_by_name()["resgru"]
+    cut = RunConfig(sr.run.model, sr.run.train.replace(iterations=2))
+    train(cut, tmp_path / "study" / "resgru", progress=False, dataset=synthetic)  # killed at 2
+    assert load_checkpoint(tmp_path / "study" / "resgru" / LAST)["step"] == 2
+    code, out, _ = run_cli(
+        capsys,
+        "reproduce",
+        "--preset",
+        "test",
+        "--out",
+        tmp_path / "study",
+        "--only",
+        "resgru",
+        "--data",
+        "synthetic",
+        "--quiet",
+    )
+    assert code == 0
+    assert "[1/1] resgru: Res-GRU; baseline; continuing from its last checkpoint" in out
+    rows = [
+        json.loads(x)
+        for x in (tmp_path / "study" / "resgru" / "log.jsonl").read_text().splitlines()
+    ]
+    assert [r["step"] for r in rows if "loss" in r] == [1, 2, 3, 4]  # steps 1-2 not redone
+    assert read(tmp_path / "study" / "resgru" / RESULTS)["training"]["resumed_at_step"] == 2
+    # the same weights as a run never interrupted
+    train(sr.run, tmp_path / "straight", progress=False, dataset=synthetic)
+    a = load_checkpoint(tmp_path / "study" / "resgru" / LAST)["model"]
+    b = load_checkpoint(tmp_path / "straight" / LAST)["model"]
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_a_finished_run_of_another_config_is_refused_naming_the_key(study, tmp_path, capsys):
+    out = tmp_path / "s"
+    shutil.copytree(study, out)
+    path = out / "zero-velocity" / RESULTS
+    r = read(path)
+    r["config"]["train"]["seed"] = 7
+    path.write_text(json.dumps(r))
+    code, _, err = run_cli(
+        capsys,
+        "reproduce",
+        "--preset",
+        "test",
+        "--out",
+        out,
+        "--only",
+        "zero-velocity",
+        "--data",
+        "synthetic",
+    )
+    assert code == 2 and "Traceback" not in err
+    assert err.startswith("scrnn reproduce: error: ")
+    assert "train.seed: 7 -> 0" in err and "zero-velocity" in err
+
+
+def test_only_an_unknown_run_is_exit_2(capsys, tmp_path):
+    code, _, err = run_cli(
+        capsys,
+        "reproduce",
+        "--preset",
+        "test",
+        "--out",
+        tmp_path,
+        "--only",
+        "scrnn-nope",
+        "--data",
+        "synthetic",
+    )
+    assert code == 2 and "scrnn-nope" in err and "Traceback" not in err
+
+
+def test_list_prints_the_runs(capsys, tmp_path):
+    code, out, _ = run_cli(capsys, "reproduce", "--preset", "cpu", "--out", tmp_path, "--list")
+    assert code == 0
+    names = [line.split()[0] for line in out.splitlines()]
+    assert names == [r.name for r in study_runs(PRESETS["cpu"], "ROOT")]
+    assert re.search(r"^scrnn-left3x3\s+core ", out, re.M)
+
+
+# --- without S5 ----------------------------------------------------------------------
+
+
+def test_without_s5_the_report_says_s11_is_the_validation_subject(tmp_path):
+    no_s5 = MemoryDataset(generate(subjects=(1, 6, 7, 8, 9, 11)), name="synthetic-no-s5")
+    lines = []
+    reproduce(
+        "test",
+        tmp_path,
+        "synthetic",
+        only=["zero-velocity"],
+        dataset=no_s5,
+        progress=False,
+        say=lines.append,
+    )
+    r = read(tmp_path / "zero-velocity" / RESULTS)
+    assert r["scoring"]["subject"] == 11 and r["scoring"]["subject_role"] == "validation"
+    report = (tmp_path / "report.md").read_text()
+    assert "S11, the validation subject, which also selected the checkpoints" in report
+    assert "S5, the paper's test subject, is not in this data" in report
+    assert "| zero-velocity | measured, S11 |" in report and "measured, S5" not in report
+    assert any("S11 (validation) srnn8" in line for line in lines)
