@@ -725,16 +725,17 @@ def finished_line(result: dict) -> str:
     tr, sc = result["training"], result["scoring"]
     eu = sc["scores"]["srnn8"]["euler"]["average"]
     scores = " ".join(f"{ms}ms {v:.3f}" for ms, v in eu.items())
-    best = (
-        f"best S{tr['validation_subject']} {tr['best_val_error']:.3f} rad at step "
-        f"{tr['best_step']}; "
-        if tr["best_val_error"] is not None
-        else ""
-    )
-    return (
-        f"done: trained in {_fmt_s(tr['wall_s'])}, {best}S{sc['subject']} ({sc['subject_role']}) "
-        f"srnn8 {scores}"
-    )
+    if result["budget"]["steps"] == 0:
+        trained = "nothing to train"
+    else:
+        trained = f"trained in {_fmt_s(tr['wall_s'])}"
+        if tr["best_val_error"] is not None:
+            trained += (
+                f", best S{tr['validation_subject']} {tr['best_val_error']:.3f} rad at step "
+                f"{tr['best_step']}"
+            )
+    where = f"S{sc['subject']} ({sc['subject_role']})"
+    return f"done: {trained}; {where} srnn8 {scores}"
 
 
 def init_distributed() -> bool:

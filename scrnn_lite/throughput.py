@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import sys
 import tempfile
@@ -75,6 +76,8 @@ def measure(run: RunConfig, steps: int, repeats: int, warmup: int, dataset=None)
         "step_s": statistics.median(seconds) / steps,
         "sequences_per_s": statistics.median(per_block),
         "blocks_sequences_per_s": [round(v, 2) for v in per_block],
+        # the machine's 1-minute load average after the timing: other work inflates times
+        "load_average": round(os.getloadavg()[0], 2) if hasattr(os, "getloadavg") else None,
     }
 
 
