@@ -554,7 +554,7 @@ class Study:
             return "finished"
         return "unfinished" if (run_dir / LAST).is_file() else "new"
 
-    def train_one(self, sr: StudyRun) -> tuple[float, int]:
+    def train_one(self, sr: StudyRun, resume: bool) -> tuple[float, int]:
         """Train (or continue) one run; returns (training seconds in all, resumed step)."""
         from .train import train
 
@@ -564,7 +564,7 @@ class Study:
         train(
             sr.run,
             run_dir,
-            resume=(run_dir / LAST).is_file(),
+            resume=resume,
             progress=self.progress and self.rank == 0,
             dataset=self.dataset,
         )
@@ -681,7 +681,7 @@ class Study:
                 )
             )
             try:
-                train_s, resumed_at = self.train_one(sr)
+                train_s, resumed_at = self.train_one(sr, resume=state == "unfinished")
             except TrainingStopped as e:
                 failed[sr.name] = str(e)
                 if self.rank == 0:
