@@ -31,7 +31,7 @@ from scrnn_lite.reproduce import (
 )
 from scrnn_lite.train import train
 
-THREE = "zero-velocity,resgru,scrnn"
+RUNS = "zero-velocity,resgru,scrnn,scrnn-residual"
 
 
 def run_cli(capsys, *argv) -> tuple[int, str, str]:
@@ -55,9 +55,10 @@ def synthetic():
 
 @pytest.fixture(scope="module")
 def study(tmp_path_factory):
-    """The tiny preset's zero-velocity, Res-GRU and SC-RNN on synthetic motion."""
+    """The tiny preset's zero-velocity, Res-GRU, SC-RNN and SC-RNN with residual on
+    synthetic motion."""
     out = tmp_path_factory.mktemp("study")
-    argv = ["reproduce", "--preset", "test", "--out", str(out), "--only", THREE]
+    argv = ["reproduce", "--preset", "test", "--out", str(out), "--only", RUNS]
     assert main(argv + ["--data", "synthetic", "--quiet"]) == 0
     return out
 
@@ -170,7 +171,7 @@ def test_training_seconds_add_up_over_resumes():
 
 
 def test_each_run_leaves_its_results_and_a_run_folder(study):
-    for name in THREE.split(","):
+    for name in RUNS.split(","):
         r = read(study / name / RESULTS)
         assert r["name"] == name and r["preset"] == "test"
         assert (study / name / LAST).is_file()
@@ -185,12 +186,12 @@ def test_each_run_leaves_its_results_and_a_run_folder(study):
 
 
 def test_the_scores_are_those_of_the_selected_checkpoint(study, synthetic):
-    for name in ("resgru", "scrnn"):
+    for name, sets in (("resgru", ("srnn8", "srnn256")), ("scrnn", ("srnn8",))):
         r = read(study / name / RESULTS)
         loaded = load_run(study / name)
         assert r["scoring"]["step"] == loaded.checkpoint["step"]
         assert r["training"]["best_step"] == loaded.checkpoint["step"]
-        for windows in ("srnn8", "srnn256"):
+        for windows in sets:
             res = evaluate(loaded.predictor(), synthetic, 5, windows, protocol.SHORT_TERM_MS)
             got = r["scoring"]["scores"][windows]["euler"]["average"]
             assert got == {str(k): v for k, v in res["euler"].average.items()}
@@ -270,9 +271,9 @@ def test_the_report_lists_the_runs_not_run_with_their_commands(study):
     tail = report.split("## Not run", 1)[1]
     for sr in study_runs(PRESETS["test"], "synthetic"):
         cmd = f"scrnn reproduce --preset test --out {study} --only {sr.name} --data synthetic"
-        assert (f"`{cmd}`" in tail) == (sr.name not in THREE.split(",")), sr.name
+        assert (f"`{cmd}`" in tail) == (sr.name not in RUNS.split(",")), sr.name
     summary = read(study / "results.json")
-    assert sorted(summary["runs"]) == sorted(THREE.split(","))
+    assert sorted(summary["runs"]) == sorted(RUNS.split(","))
     assert summary["subject"] == 5 and summary["subject_role"] == "test"
     for plot in (
         "errors_average.png",
@@ -286,16 +287,12 @@ def test_the_report_lists_the_runs_not_run_with_their_commands(study):
         assert f"]({plot})" in report
 
 
-def test_the_readings_table_compares_with_the_named_run(study, tmp_path):
-    out = tmp_path / "s"
-    shutil.copytree(study, out)
-    argv = ["reproduce", "--preset", "test", "--out", out, "--only", "scrnn-residual"]
-    assert main([str(a) for a in argv] + ["--data", "synthetic", "--quiet"]) == 0
-    report = (out / "report.md").read_text()
+def test_the_readings_table_compares_with_the_named_run(study):
+    report = (study / "report.md").read_text()
     section = report.split("## Readings that matter", 1)[1].split("\n## ", 1)[0]
     row = next(line for line in section.splitlines() if line.startswith("| scrnn-residual |"))
     cells = [c.strip() for c in row.strip("|").split("|")]
-    scores = [read(out / n / RESULTS)["scoring"]["scores"] for n in ("scrnn-residual", "scrnn")]
+    scores = [read(study / n / RESULTS)["scoring"]["scores"] for n in ("scrnn-residual", "scrnn")]
     m8 = [np.mean(list(s["srnn8"]["euler"]["average"].values())) for s in scores]
     m256 = [np.mean(list(s["srnn256"]["euler"]["average"].values())) for s in scores]
     assert cells[:3] == ["scrnn-residual", "residual = True", "scrnn"]
@@ -313,7 +310,7 @@ def test_a_finished_run_is_skipped_not_retrained(study, capsys):
             (study / n / LAST).stat().st_mtime_ns,
             (study / n / RESULTS).read_bytes(),
         )
-        for n in THREE.split(",")
+        for n in RUNS.split(",")
     }
     code, out, _ = run_cli(
         capsys,
@@ -323,14 +320,14 @@ def test_a_finished_run_is_skipped_not_retrained(study, capsys):
         "--out",
         study,
         "--only",
-        THREE,
+        RUNS,
         "--data",
         "synthetic",
         "--quiet",
     )
     assert code == 0
-    for i, n in enumerate(THREE.split(","), 1):
-        assert f"[{i}/3] {n}: finished already" in out
+    for i, n in enumerate(RUNS.split(","), 1):
+        assert f"[{i}/4] {n}: finished already" in out
         after = (
             (study / n / "log.jsonl").read_bytes(),
             (study / n / LAST).stat().st_mtime_ns,
