@@ -60,8 +60,9 @@ FAILED = "failed.json"
 TRAINING_SUBJECTS = (1, 6, 7, 8, 9)
 VALIDATION_SUBJECT = 11
 TEST_SUBJECT = 5
-# keys that may differ between a finished run and the study asking for it again
-IGNORED_ON_SKIP = ("train.data", "train.device")
+# keys that may differ between a finished run and the study asking for it again (the
+# batch per process changes with the number of processes; the batch in all may not)
+IGNORED_ON_SKIP = ("train.data", "train.device", "train.batch_size")
 
 
 # --- presets -------------------------------------------------------------------------
@@ -74,7 +75,7 @@ class Preset:
     name: str
     description: str
     hidden_size: int | None  # None: each model's own (1024; ERD and LSTM-3LR 1000)
-    batch_size: int  # per process
+    batch_size: int  # in all: each of N processes under torchrun draws batch_size / N
     optimizer: str
     learning_rate: float
     lr_decay: float
@@ -98,7 +99,15 @@ class Preset:
     model_changes: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     seed: int = 0
 
-    def train_config(self, data: str, n_future: int) -> TrainConfig:
+    def per_process_batch(self, world_size: int) -> int:
+        if self.batch_size % world_size:
+            raise ConfigError(
+                f"preset {self.name}: batch {self.batch_size} does not split over "
+                f"{world_size} processes; use a number of processes that divides it"
+            )
+        return self.batch_size // world_size
+
+    def train_config(self, data: str, n_future: int, world_size: int = 1) -> TrainConfig:
         return TrainConfig(
             data=data,
             training_subjects=TRAINING_SUBJECTS,
@@ -110,7 +119,7 @@ class Preset:
             momentum=self.momentum,
             lr_decay=self.lr_decay,
             lr_decay_every=self.lr_decay_every,
-            batch_size=self.batch_size,
+            batch_size=self.per_process_batch(world_size),
             iterations=self.iterations,
             grad_clip=self.grad_clip,
             input_noise_ramp=self.input_noise_ramp,
@@ -266,9 +275,11 @@ def base_name(p: Preset) -> str:
     return "scrnn-base"
 
 
-def study_runs(p: Preset, data: str) -> list[StudyRun]:
-    """Every run of the study under preset ``p``, in the order they run."""
-    short, long_ = p.train_config(data, p.short_future), p.train_config(data, p.long_future)
+def study_runs(p: Preset, data: str, world_size: int = 1) -> list[StudyRun]:
+    """Every run of the study under preset ``p``, in the order they run; under torchrun
+    with ``world_size`` processes each draws its share of the preset's batch."""
+    short = p.train_config(data, p.short_future, world_size)
+    long_ = p.train_config(data, p.long_future, world_size)
     runs = baseline_runs(p, short) + scrnn_runs(p, short) + comparison_runs(p, short)
     runs += long_runs(p, long_)
     b = base_name(p)
@@ -393,13 +404,17 @@ def read_result(run_dir: Path) -> dict | None:
         ) from None
 
 
-def check_finished(sr: StudyRun, result: dict, path: Path) -> None:
+def check_finished(sr: StudyRun, result: dict, path: Path, world_size: int = 1) -> None:
     """A finished run is skipped only if it was trained with this run's config."""
     diffs = [
         d
         for d in config_differences(result["config"], sr.run.to_dict())
         if not d.startswith(IGNORED_ON_SKIP)
     ]
+    b = result["budget"]
+    in_all = b["batch_size_per_process"] * b["processes"]
+    if in_all != sr.run.train.batch_size * world_size:
+        diffs.append(f"batch in all: {in_all} -> {sr.run.train.batch_size * world_size}")
     if diffs:
         raise ConfigError(
             f"{path}: run {sr.name} finished under another config ("
@@ -519,10 +534,10 @@ class Study:
         self.preset, self.out = p, Path(out)
         self.data = data if data == "synthetic" else str(Path(data).resolve())
         self.dataset = dataset if dataset is not None else open_dataset(self.data)
-        self.runs = study_runs(p, self.data)
-        self.progress, self.say = progress, say
         self.rank = int(os.environ.get("RANK", "0"))
         self.world_size = int(os.environ.get("WORLD_SIZE", "1"))
+        self.runs = study_runs(p, self.data, self.world_size)
+        self.progress, self.say = progress, say
         self._windows: dict[tuple[int, str], protocol.ProtocolWindows] = {}
 
     @property
@@ -550,7 +565,7 @@ class Study:
         run_dir = self.out / sr.name
         result = read_result(run_dir)
         if result is not None:
-            check_finished(sr, result, run_dir / RESULTS)
+            check_finished(sr, result, run_dir / RESULTS, self.world_size)
             return "finished"
         return "unfinished" if (run_dir / LAST).is_file() else "new"
 
@@ -677,7 +692,8 @@ class Study:
                 + (
                     "continuing from its last checkpoint"
                     if state == "unfinished"
-                    else f"{sr.run.train.iterations} steps of batch {sr.run.train.batch_size}"
+                    else f"{sr.run.train.iterations} steps of batch "
+                    f"{sr.run.train.batch_size * self.world_size}"
                 )
             )
             try:

@@ -439,3 +439,12 @@ def test_without_s5_the_report_says_s11_is_the_validation_subject(tmp_path):
     assert "S5, the paper's test subject, is not in this data" in report
     assert "| zero-velocity | measured, S11 |" in report and "measured, S5" not in report
     assert any("S11 (validation) srnn8" in line for line in lines)
+
+
+def test_under_torchrun_each_process_draws_its_share_of_the_batch():
+    p = PRESETS["cpu"]
+    for world in (1, 2):
+        runs = study_runs(p, "ROOT", world_size=world)
+        assert {r.run.train.batch_size for r in runs} == {p.batch_size // world}
+    with pytest.raises(Exception, match="does not split over 3 processes"):
+        study_runs(PRESETS["test"], "ROOT", world_size=3)
