@@ -418,6 +418,15 @@ def scrnn_runs(results: dict[str, dict]) -> dict[str, dict]:
     return {k: r for k, r in results.items() if k.startswith("scrnn") and r["term"] == "short"}
 
 
+def _axes(figsize=(6.0, 4.0)):
+    """Axes whose colours run through 20 (the study has more runs than the default 10)."""
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=figsize)
+    ax.set_prop_cycle(color=plt.cm.tab20.colors)
+    return fig, ax
+
+
 def _save(fig, path: Path) -> Path:
     import matplotlib.pyplot as plt
 
@@ -429,7 +438,8 @@ def _save(fig, path: Path) -> Path:
 def plot_averages(results: dict[str, dict], path: Path, metric: str = "euler", title=""):
     from .viz import plot_error_curves
 
-    ax = plot_error_curves({k: protocol_result(r, metric=metric) for k, r in results.items()})
+    _, ax = _axes()
+    plot_error_curves({k: protocol_result(r, metric=metric) for k, r in results.items()}, ax=ax)
     if title:
         ax.set_title(title)
     return _save(ax.figure, path)
@@ -449,6 +459,7 @@ def plot_per_action(results: dict[str, dict], path: Path) -> Path:
         rows, cols, figsize=(4 * cols, 3 * rows), squeeze=False, layout="constrained"
     )
     for ax, a in zip(axes.flat, actions):
+        ax.set_prop_cycle(color=plt.cm.tab20.colors)
         for name, r in results.items():
             c = r["scoring"]["scores"]["srnn8"]["euler"]["curves"].get(a)
             if c:
@@ -466,9 +477,8 @@ def plot_per_action(results: dict[str, dict], path: Path) -> Path:
 
 def plot_windows(results: dict[str, dict], path: Path) -> Path:
     """Each run's average at each horizon: srnn8 (x) against srnn256 (y)."""
-    import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(5, 5))
+    fig, ax = _axes((5, 5))
     top = 0.0
     for name, r in results.items():
         a8, a256 = average(r), average(r, "srnn256")
@@ -485,20 +495,28 @@ def plot_windows(results: dict[str, dict], path: Path) -> Path:
 
 
 def plot_validation(results: dict[str, dict], path: Path) -> Path:
+    """Validation error against step: short-term runs (with zero-velocity's level) on the
+    left, long-term runs on the right (their errors are over 560-1000 ms)."""
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for name, r in results.items():
-        curve = r["training"]["validation"]
-        if name == "zero-velocity" and curve:
-            ax.axhline(curve[0][1], color="black", ls="--", lw=1, label=name)
-        elif len(curve) > 1:
-            ax.plot([c[0] for c in curve], [c[1] for c in curve], marker="o", ms=2, label=name)
-    ax.set_xlabel("step")
-    ax.set_ylabel("validation error (rad, mean over horizons)")
-    ax.set_title("validation on S11 during training")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7)
+    terms = [t for t in ("short", "long") if any(r["term"] == t for r in results.values())]
+    fig, axes = plt.subplots(1, len(terms), figsize=(7 * len(terms), 4), squeeze=False)
+    for ax, term in zip(axes[0], terms):
+        ax.set_prop_cycle(color=plt.cm.tab20.colors)
+        for name, r in results.items():
+            curve = r["training"]["validation"]
+            if r["term"] != term or not curve:
+                continue
+            if name == "zero-velocity":
+                ax.axhline(curve[0][1], color="black", ls="--", lw=1, label=name)
+            else:
+                ax.plot([c[0] for c in curve], [c[1] for c in curve], marker="o", ms=2, label=name)
+        hz = "80-400 ms" if term == "short" else "560-1000 ms"
+        ax.set_xlabel("step")
+        ax.set_ylabel(f"validation error (rad, mean over {hz})")
+        ax.set_title(f"validation on S11 during training, {term} term")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
     return _save(fig, path)
 
 
