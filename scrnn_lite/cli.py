@@ -477,7 +477,8 @@ def cmd_reproduce(args) -> int:
     data = args.data or os.environ.get("H36M_ROOT")
     if not data:
         raise ConfigError("--data: give a Human3.6M folder (or 'synthetic'), or set H36M_ROOT")
-    failed = reproduce(args.preset, args.out, data, only=args.only, progress=not args.quiet)
+    failed = reproduce(args.preset, args.out, data, only=args.only, progress=not args.quiet,
+                       iterations=args.iterations)  # fmt: skip
     if failed:
         names = ", ".join(failed)
         print(f"scrnn reproduce: stopped: {names} (see {args.out}/report.md)", file=sys.stderr)
@@ -631,6 +632,11 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--only", type=_csv_strs, help="runs by name (or 'core'); see --list")
     r.add_argument("--data", help="Human3.6M folder or 'synthetic' (default: $H36M_ROOT)")
     r.add_argument("--list", action="store_true", help="print the study's runs and stop")
+    r.add_argument(
+        "--iterations",
+        type=int,
+        help="scale the preset to this many steps (its schedule in proportion)",
+    )
     r.add_argument("--quiet", action="store_true")
     r.set_defaults(func=cmd_reproduce)
     return p

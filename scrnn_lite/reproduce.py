@@ -98,6 +98,25 @@ class Preset:
     # per-model changes (e.g. smaller ERD layers in the test preset)
     model_changes: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     seed: int = 0
+    scaled_from: int | None = None  # the preset's own steps, when --iterations changed them
+
+    def scaled(self, iterations: int) -> Preset:
+        """The preset with ``iterations`` steps, its schedule (decay, validation,
+        checkpoints, noise ramp) scaled in proportion; its name stays, and the commands
+        and the report carry the number."""
+        if iterations < 1:
+            raise ConfigError(f"--iterations {iterations}: give a number of steps >= 1")
+        f = iterations / self.iterations
+
+        def at(n: int) -> int:
+            return max(1, round(n * f))
+
+        return dataclasses.replace(
+            self, iterations=iterations, lr_decay_every=at(self.lr_decay_every),
+            validate_every=at(self.validate_every), checkpoint_every=at(self.checkpoint_every),
+            input_noise_ramp=at(self.input_noise_ramp), scaled_from=self.iterations,
+            description=f"{self.description}; here scaled to {iterations} steps",
+        )  # fmt: skip
 
     def per_process_batch(self, world_size: int) -> int:
         if self.batch_size % world_size:
@@ -462,6 +481,8 @@ def command(p: Preset, out: Path, name: str, data: str, world_size: int) -> str:
         else ["torchrun", f"--nproc_per_node={world_size}", "-m", "scrnn_lite.cli"]
     )
     args = ["reproduce", "--preset", p.name, "--out", str(out), "--only", name, "--data", data]
+    if p.scaled_from is not None:
+        args += ["--iterations", str(p.iterations)]
     return shlex.join(launch + args)
 
 
@@ -773,11 +794,15 @@ def reproduce(
     dataset=None,
     progress: bool = True,
     say=print,
+    iterations: int | None = None,
 ) -> dict:
-    """Run the study (``only``: some of its runs) into ``out``; returns the failed runs."""
+    """Run the study (``only``: some of its runs) into ``out``; returns the failed runs.
+    ``iterations`` scales the preset's budget (and its schedule) to that many steps."""
     started = init_distributed()
     try:
-        study = Study(preset(preset_name), out, data, dataset=dataset, progress=progress, say=say)
+        p = preset(preset_name)
+        p = p.scaled(iterations) if iterations is not None else p
+        study = Study(p, out, data, dataset=dataset, progress=progress, say=say)
         return study.run(only)
     finally:
         if started:

@@ -448,3 +448,19 @@ def test_under_torchrun_each_process_draws_its_share_of_the_batch():
         assert {r.run.train.batch_size for r in runs} == {p.batch_size // world}
     with pytest.raises(Exception, match="does not split over 3 processes"):
         study_runs(PRESETS["test"], "ROOT", world_size=3)
+
+
+def test_a_scaled_preset_keeps_its_schedule_in_proportion_and_says_so():
+    from pathlib import Path
+
+    from scrnn_lite.reproduce import PRESETS, command
+
+    cpu = PRESETS["cpu"]
+    half = cpu.scaled(cpu.iterations // 2)
+    assert half.iterations == cpu.iterations // 2 and half.scaled_from == cpu.iterations
+    assert half.lr_decay_every * 2 == cpu.lr_decay_every
+    assert half.validate_every * 2 == cpu.validate_every
+    assert "scaled to" in half.description and half.name == "cpu"
+    line = command(half, Path("study"), "resgru", "ROOT", 1)
+    assert line.endswith(f"--data ROOT --iterations {half.iterations}")
+    assert "--iterations" not in command(cpu, Path("study"), "resgru", "ROOT", 1)
