@@ -14,8 +14,10 @@ the exercises' self-checks.
   reported as "not written yet"; nothing is raised, so the rest of the notebook runs.
 
 Exercises by notebook: 01 :func:`check_rodrigues`, :func:`check_non_bone_steps`,
-:func:`check_window_starts`; 04 :func:`check_rbf_weights`, :func:`check_weighted_gram`,
-:func:`check_plane_rotation`.
+:func:`check_window_starts`; 02 :func:`check_skeleton_attention`,
+:func:`check_joint_attention`, :func:`check_co_attention`; 03 :func:`check_sa_gru_step`,
+:func:`check_spatial_gru_step`, :func:`check_h_joint`; 04 :func:`check_rbf_weights`,
+:func:`check_weighted_gram`, :func:`check_plane_rotation`.
 """
 
 from __future__ import annotations
@@ -347,6 +349,19 @@ def unit_diagonal(got: torch.Tensor, tol: float = 1e-9) -> str | None:
     return None
 
 
+def zero_diagonal(got: torch.Tensor, tol: float = 1e-12) -> str | None:
+    """Property: every diagonal entry (of the last two dims) is 0, as the joint attention's
+    ``alpha_kk`` are (a joint does not attend to itself)."""
+    diag = got.diagonal(dim1=-2, dim2=-1)
+    off = diag.abs() > tol
+    if off.any():
+        flat = int(off.flatten().nonzero()[0])
+        idx = _unravel(flat, tuple(diag.shape))
+        where = [*idx[:-1], idx[-1], idx[-1]]
+        return f"diagonal entry {where} is {_num(diag.flatten()[flat].item())}, not 0"
+    return None
+
+
 def orthogonal(got: torch.Tensor, tol: float = 1e-9) -> str | None:
     """Property: ``Q Q^T = I`` for every matrix Q (the last two dims): orthonormal rows."""
     eye = torch.eye(got.shape[-1], dtype=got.dtype)
@@ -399,44 +414,78 @@ def run_check(
     rtol: float = 1e-7,
     atol: float = 1e-9,
     item: str | None = None,
+    parts: Sequence[str] | None = None,
 ) -> CheckResult:
     """Run ``fn`` on every case, compare with ``reference``, print one line.
 
     Tensor answers are compared with :func:`tensor_problem` (with ``properties``); with
-    ``item`` set, answers are sequences compared with :func:`sequence_problem`. When an
-    answer is wrong and equals one of the ``mistakes`` (or is not finite where the case
-    has a ``nan_hint``), the hint is added. The first case that fails is reported; when
-    none does, the line says so.
+    ``item`` set, answers are sequences compared with :func:`sequence_problem`; with
+    ``parts`` set, answers are tuples of tensors, one per named part (e.g. ``("alpha_e",
+    "h_a")``), each compared as a tensor and named in the message (``properties`` then
+    concern the first part). When an answer is
+    wrong and equals one of the ``mistakes`` (or is not finite where the case has a
+    ``nan_hint``), the hint is added. The first case that fails is reported; when none
+    does, the line says so.
     """
+    compare = _Comparison(rtol, atol, tuple(properties), item, parts)
     for case in cases:
         got, failure = _call(fn, case)
         if failure is not None:
             return _report(exercise, False, failure)
-        expected = reference(*case.args, **case.kwargs)
-        if item is None:
-            problem = tensor_problem(got, expected, rtol=rtol, atol=atol, properties=properties)
-        else:
-            problem = sequence_problem(got, expected, item)
+        problem = compare.problem(got, reference(*case.args, **case.kwargs))
         if problem is not None:
-            hint = _hint(got, case, mistakes, rtol=rtol, atol=atol, item=item)
+            hint = _hint(got, case, mistakes, compare)
             text = f"{problem} ({case.label})" + (f". Hint: {hint}" if hint else "")
             return _report(exercise, False, text)
     return _report(exercise, True, f"right on all {len(cases)} seeded inputs")
 
 
-def _hint(got: Any, case: Case, mistakes: Sequence[Mistake], *, rtol, atol, item) -> str | None:
+@dataclass(frozen=True)
+class _Comparison:
+    """How a check compares an answer with the expected one (see :func:`run_check`)."""
+
+    rtol: float
+    atol: float
+    properties: tuple[Property, ...] = ()
+    item: str | None = None
+    parts: Sequence[str] | None = None
+
+    def problem(self, got: Any, expected: Any, *, with_properties: bool = True) -> str | None:
+        props = self.properties if with_properties else ()
+        if self.item is not None:
+            return sequence_problem(got, expected, self.item)
+        if self.parts is None:
+            return tensor_problem(got, expected, rtol=self.rtol, atol=self.atol, properties=props)
+        return self._parts_problem(got, expected, props)
+
+    def _parts_problem(self, got: Any, expected: tuple, props) -> str | None:
+        names = ", ".join(self.parts)
+        if not isinstance(got, tuple | list):
+            return f"returned a {type(got).__name__}, expected a tuple ({names})"
+        if len(got) != len(self.parts):
+            return f"returned {len(got)} values, expected a tuple ({names})"
+        for name, g, e in zip(self.parts, got, expected):
+            problem = tensor_problem(g, e, rtol=self.rtol, atol=self.atol, properties=props)
+            if problem is not None:
+                return f"{name}: {problem}"
+            props = ()  # only the first part has properties
+        return None
+
+
+def _hint(got: Any, case: Case, mistakes: Sequence[Mistake], compare: _Comparison) -> str | None:
     """The hint of the known mistake that ``got`` equals, if any."""
-    if case.nan_hint and isinstance(got, torch.Tensor) and not torch.isfinite(got).all():
+    if case.nan_hint and _not_finite(got):
         return case.nan_hint
     for hint, wrong in mistakes:
         expected = wrong(*case.args, **case.kwargs)
-        if item is None:
-            same = tensor_problem(got, expected, rtol=rtol, atol=atol) is None
-        else:
-            same = sequence_problem(got, expected, item) is None
-        if same:
+        if compare.problem(got, expected, with_properties=False) is None:
             return hint
     return None
+
+
+def _not_finite(got: Any) -> bool:
+    values = got if isinstance(got, tuple | list) else (got,)
+    return any(isinstance(v, torch.Tensor) and not torch.isfinite(v).all() for v in values)
 
 
 def _seeded(seed: int) -> torch.Generator:
@@ -527,6 +576,313 @@ def check_window_starts(fn: Callable) -> CheckResult:
         ),
     ]
     return run_check("window_starts", fn, cases, window_starts, mistakes=mistakes, item="window")
+
+
+# --- notebooks 02 and 03: the attentions and the cells of the model ---------------------
+
+
+def _seeded_module(build: Callable[[], torch.nn.Module], seed: int) -> torch.nn.Module:
+    """``build()`` with its parameters drawn from ``seed`` (float64), leaving the global
+    generator as it was."""
+    with torch.random.fork_rng():
+        torch.manual_seed(seed)
+        module = build().double()
+    return module.requires_grad_(False)
+
+
+def _randn(*shape: int, seed: int, scale: float = 1.0) -> torch.Tensor:
+    return scale * torch.randn(*shape, generator=_seeded(seed), dtype=torch.float64)
+
+
+def _skeleton_parts(att, h_prev, F, *, tau=None, mean=True, weighted=True, dim=-1):
+    """Eq. 5-7 written out, with the switches that make the usual mistakes."""
+    e = torch.tanh((h_prev @ att.U_eh.T)[:, None] + F @ att.U_ef.T + att.b_e)  # [B, T, a_e]
+    beta = e @ att.w_e  # [B, T]
+    alpha = torch.softmax(beta / (att.tau if tau is None else tau), dim=dim)
+    F_a = alpha[:, :, None] * F if weighted else F
+    h_a = F_a.sum(1) / F.shape[1] if mean else F_a.sum(1)
+    return alpha, h_a
+
+
+def check_skeleton_attention(fn: Callable) -> CheckResult:
+    """Exercise (02): ``fn(att, h_prev, F)`` -> ``(alpha_e, h_a)``, Eq. 5-7, for a
+    :class:`~scrnn_lite.attention.SkeletonAttention` ``att`` (its ``U_eh, U_ef, b_e,
+    w_e, tau``), ``h_prev`` [B, H] and ``F`` [B, T, d]: ``alpha_e`` [B, T], ``h_a``
+    [B, d] (the mean over T), against ``att(h_prev, F)``."""
+    from .attention import SkeletonAttention
+
+    def att(H, d, a_e, tau, seed):
+        return _seeded_module(lambda: SkeletonAttention(H, d, a_e, tau, "mean_T"), seed)
+
+    cases = [
+        Case((att(5, 6, 4, 1.0, 10), _randn(2, 5, seed=11), _randn(2, 7, 6, seed=12)),
+             "H = 5, d = 6, a_e = 4, T = 7, tau = 1"),
+        Case((att(5, 6, 4, 0.5, 10), _randn(2, 5, seed=11), _randn(2, 7, 6, seed=12)),
+             "the same with tau = 0.5"),
+        Case((att(8, 9, 9, 2.0, 13), _randn(3, 8, seed=14), _randn(3, 50, 9, seed=15)),
+             "H = 8, d = 9, a_e = 9, T = 50, tau = 2"),
+    ]  # fmt: skip
+    mistakes = [
+        ("softmax(beta, tau) divides the scores by tau before the softmax (att.tau)",
+         lambda a, h, F: _skeleton_parts(a, h, F, tau=1.0)),
+        ("Eq. 7 takes the mean over the T frames: h_a = (1/T) sum_j alpha^e_j F(:, j)",
+         lambda a, h, F: _skeleton_parts(a, h, F, mean=False)),
+        ("h_a averages the weighted frames F_a(:, j) = alpha^e_j F(:, j), not the frames",
+         lambda a, h, F: _skeleton_parts(a, h, F, weighted=False)),
+        ("the softmax runs over the T frames, the last axis of beta [B, T]",
+         lambda a, h, F: _skeleton_parts(a, h, F, dim=0)),
+    ]  # fmt: skip
+    return run_check(
+        "skeleton_attention", fn, cases, lambda a, h, F: a(h, F), properties=[rows_sum_to_one],
+        mistakes=mistakes, rtol=1e-9, atol=1e-12, parts=("alpha_e", "h_a"),
+    )  # fmt: skip
+
+
+def _joint_weights(att, M, *, swap=False, mean=False, tau=None, mask="before", dim=-1):
+    """Eq. 13-14 written out, with the switches that make the usual mistakes."""
+    M1 = M.mean(-1) if mean else M.sum(-1)  # [B, K, 3]
+    U_query, U_key = (att.U_cm, att.U_cb) if swap else (att.U_cb, att.U_cm)
+    u, v = M1 @ U_query.T, M1 @ U_key.T + att.b_c  # [B, K, a_c]
+    beta = torch.tanh(u[:, :, None] + v[:, None, :]) @ att.w_c  # [B, K, K]
+    eye = torch.eye(M.shape[1], dtype=torch.bool)
+    if mask == "before":
+        beta = beta.masked_fill(eye, float("-inf"))
+    alpha = torch.softmax(beta / (att.tau if tau is None else tau), dim=dim)
+    return alpha.masked_fill(eye, 0.0) if mask == "after" else alpha
+
+
+def check_joint_attention(fn: Callable) -> CheckResult:
+    """Exercise (02): ``fn(att, M)`` -> ``alpha_kl`` [B, K, K], Eq. 13-14, for a
+    :class:`~scrnn_lite.attention.JointAttention` ``att`` (``U_cb, U_cm, b_c, w_c,
+    tau``; the shared bias, time sums) and joint maps ``M`` [B, K, 3, T+1]: zero
+    diagonal, each row summing to 1 over l != k, against ``att(M)``."""
+    from .attention import JointAttention
+
+    def att(K, a_c, tau, seed):
+        return _seeded_module(lambda: JointAttention(K, a_c, tau, "sum", "shared"), seed)
+
+    cases = [
+        Case((att(5, 3, 1.0, 20), _randn(2, 5, 3, 6, seed=21, scale=0.3)),
+             "K = 5 joints, a_c = 3, T + 1 = 6 columns, tau = 1"),
+        Case((att(5, 3, 0.5, 20), _randn(2, 5, 3, 6, seed=21, scale=0.3)),
+             "the same with tau = 0.5"),
+        Case((att(17, 4, 1.0, 22), _randn(1, 17, 3, 51, seed=23, scale=0.2)),
+             "K = 17, a_c = 4, T + 1 = 51, tau = 1"),
+    ]  # fmt: skip
+    mask_first = "set beta_kk = -inf before the softmax (Tensor.masked_fill)"
+    mistakes = [
+        (f"a joint does not attend to itself (Eq. 14 runs over l != k): {mask_first}",
+         lambda a, M: _joint_weights(a, M, mask="none")),
+        (f"zeroing alpha_kk after the softmax leaves rows that sum to less than 1: {mask_first}",
+         lambda a, M: _joint_weights(a, M, mask="after")),
+        ("U_cb acts on the query joint k (the row), U_cm and b_c on the key joint l (the column)",
+         lambda a, M: _joint_weights(a, M, swap=True)),
+        ("Eq. 13 sums the T+1 columns (M_k 1, with 1 all ones); it does not average them",
+         lambda a, M: _joint_weights(a, M, mean=True)),
+        ("softmax(beta, tau) divides the scores by tau before the softmax (att.tau)",
+         lambda a, M: _joint_weights(a, M, tau=1.0)),
+        ("the softmax runs over the key joints l, the last axis of beta [B, K, K]",
+         lambda a, M: _joint_weights(a, M, dim=-2)),
+    ]  # fmt: skip
+    return run_check(
+        "joint_attention", fn, cases, lambda a, M: a(M),
+        properties=[zero_diagonal, rows_sum_to_one], mistakes=mistakes, rtol=1e-9, atol=1e-12,
+    )  # fmt: skip
+
+
+def _softmax_off_diagonal(beta: torch.Tensor) -> torch.Tensor:
+    eye = torch.eye(beta.shape[-1], dtype=torch.bool)
+    return torch.softmax(beta.masked_fill(eye, float("-inf")), dim=-1)
+
+
+def _co_context(alpha_e, alpha_kl, M, *, divisor=None, skeleton=True, transpose=False):
+    """Eq. 15-16 written out, with the switches that make the usual mistakes."""
+    G = M.clone()
+    if skeleton:
+        G[..., :-1] = alpha_e[:, None, None, :] * M[..., :-1]
+    a = alpha_kl.transpose(1, 2) if transpose else alpha_kl
+    O = torch.einsum("bkl,blcj->bkcj", a, G)
+    return O / (M.shape[1] - 1 if divisor is None else divisor)
+
+
+def check_co_attention(fn: Callable) -> CheckResult:
+    """Exercise (02): ``fn(alpha_e, alpha_kl, M)`` -> ``O`` [B, K, 3, T+1], Eq. 15-16, for
+    skeleton weights ``alpha_e`` [B, T], joint weights ``alpha_kl`` [B, K, K] (zero
+    diagonal) and joint maps ``M`` [B, K, 3, T+1], against
+    :func:`scrnn_lite.attention.co_attention`."""
+    from .attention import co_attention
+
+    def inputs(B, K, T, seed):
+        alpha_e = torch.softmax(_randn(B, T, seed=seed), -1)
+        alpha_kl = _softmax_off_diagonal(_randn(B, K, K, seed=seed + 1))
+        return alpha_e, alpha_kl, _randn(B, K, 3, T + 1, seed=seed + 2)
+
+    cases = [
+        Case(inputs(2, 4, 5, 30), "B = 2, K = 4 joints, T = 5 observed frames"),
+        Case(inputs(1, 17, 50, 33), "B = 1, K = 17, T = 50"),
+    ]
+    mistakes = [
+        ("Eq. 16 averages over the K - 1 other joints: divide the sum by K - 1",
+         lambda e, a, M: _co_context(e, a, M, divisor=1)),
+        ("the mean runs over the K - 1 joints l != k, not over all K",
+         lambda e, a, M: _co_context(e, a, M, divisor=M.shape[1])),
+        ("row k of alpha_kl weighs the joints l for the query joint k: "
+         "O_k = sum_l alpha_kl G_l (alpha_kl[:, k, l]), not alpha_lk",
+         lambda e, a, M: _co_context(e, a, M, transpose=True)),
+        ("the observed columns come from F_a: multiply column j of M_l by alpha^e_j "
+         "(the last column, the current pose, by alpha_kl only)",
+         lambda e, a, M: _co_context(e, a, M, skeleton=False)),
+    ]  # fmt: skip
+    return run_check("co_attention", fn, cases, co_attention, mistakes=mistakes,
+                     rtol=1e-9, atol=1e-12)  # fmt: skip
+
+
+def _sa_gru(cell, x, h, h_a, *, torch_reset=False, swap_z=False, context=True, in_cand=False):
+    """Eq. 8-11 written out, with the switches that make the usual mistakes."""
+    a = h_a if context else torch.zeros_like(h_a)
+    z = torch.sigmoid(x @ cell.W_zx.T + h @ cell.W_zh.T + a @ cell.W_za.T + cell.b_z)
+    r = torch.sigmoid(x @ cell.W_rx.T + h @ cell.W_rh.T + a @ cell.W_ra.T + cell.b_r)
+    reset = r * (h @ cell.W_ch.T) if torch_reset else (r * h) @ cell.W_ch.T
+    c_in = x @ cell.W_cx.T + reset + cell.b_c
+    c = torch.tanh(c_in + h_a @ cell.W_za.T if in_cand else c_in)
+    return z * h + (1 - z) * c if swap_z else (1 - z) * h + z * c
+
+
+def check_sa_gru_step(fn: Callable) -> CheckResult:
+    """Exercise (03): ``fn(cell, x, h, h_a)`` -> ``h'`` [B, H], Eq. 8-11, for a
+    :class:`~scrnn_lite.cells.SAGRUCell` ``cell`` (``W_zx, W_zh, W_za, b_z, ...``), the
+    input ``x`` [B, d], the state ``h`` [B, H] and the context ``h_a`` [B, d], against
+    ``cell(x, h, h_a)``."""
+    from .cells import SAGRUCell
+
+    def cell(d, H, seed):
+        return _seeded_module(lambda: SAGRUCell(d, H), seed)
+
+    def inputs(B, d, H, seed):
+        return (
+            _randn(B, d, seed=seed),
+            _randn(B, H, seed=seed + 1, scale=0.5),
+            _randn(B, d, seed=seed + 2),
+        )
+
+    cases = [
+        Case((cell(6, 5, 40), *inputs(2, 6, 5, 41)), "d = 6, H = 5, a batch of 2"),
+        Case((cell(9, 16, 44), *inputs(3, 9, 16, 45)), "d = 9, H = 16, a batch of 3"),
+    ]
+    mistakes = [
+        ("Eq. 10 resets the state before W_ch: W_ch (r * h), not r * (W_ch h) as "
+         "torch.nn.GRUCell does", lambda c, x, h, a: _sa_gru(c, x, h, a, torch_reset=True)),
+        ("Eq. 11 is h' = (1 - z) * h + z * c: z weighs the candidate (torch.nn.GRUCell has "
+         "it the other way round)", lambda c, x, h, a: _sa_gru(c, x, h, a, swap_z=True)),
+        ("h_a enters both gates: W_za h_a in z (Eq. 8) and W_ra h_a in r (Eq. 9)",
+         lambda c, x, h, a: _sa_gru(c, x, h, a, context=False)),
+        ("h_a enters the gates only, not the candidate c (Eq. 10)",
+         lambda c, x, h, a: _sa_gru(c, x, h, a, in_cand=True)),
+    ]  # fmt: skip
+    return run_check("sa_gru_step", fn, cases, lambda c, x, h, a: c(x, h, a),
+                     mistakes=mistakes, rtol=1e-9, atol=1e-12)  # fmt: skip
+
+
+def _vec_product(W, X, column_major=False):
+    """``W vec(X)`` reshaped back; row-major (the kit's vec) or column-major."""
+    if not column_major:
+        return (X.flatten(1) @ W.T).view_as(X)
+    Xt = X.transpose(1, 2)  # [B, T+1, 3]
+    return (Xt.flatten(1) @ W.T).view_as(Xt).transpose(1, 2)
+
+
+def _spatial_flat(cell, M, O, Q, *, column_major=False, torch_reset=False, swap_z=False,
+                  context=True):  # fmt: skip
+    """Eq. 17-20 under "flatten" written out, with the switches of the usual mistakes."""
+
+    def P(W, X):
+        return _vec_product(W, X, column_major)
+
+    Oc = O if context else torch.zeros_like(O)
+    Z = torch.sigmoid(P(cell.W_zm, M) + P(cell.W_zq, Q) + P(cell.W_zo, Oc) + cell.B_z)
+    R = torch.sigmoid(P(cell.W_rm, M) + P(cell.W_rq, Q) + P(cell.W_ro, Oc) + cell.B_r)
+    reset = R * P(cell.W_cq, Q) if torch_reset else P(cell.W_cq, R * Q)
+    C = torch.tanh(P(cell.W_cm, M) + reset + cell.B_c)
+    return Z * Q + (1 - Z) * C if swap_z else (1 - Z) * Q + Z * C
+
+
+def check_spatial_gru_step(fn: Callable) -> CheckResult:
+    """Exercise (03): ``fn(cell, M_k, O_k, Q)`` -> ``Q_s`` [B, 3, T+1], Eq. 17-20 under
+    the "flatten" reading (``vec`` row-major), for a
+    :class:`~scrnn_lite.cells.SpatialGRUCell` ``cell`` (``W_zm, W_zq, W_zo, B_z, ...``:
+    weights [3(T+1), 3(T+1)], biases [3, T+1]) and ``M_k``, ``O_k``, ``Q`` [B, 3, T+1],
+    against ``cell(M_k, O_k, Q)``."""
+    from .cells import SpatialGRUCell
+
+    def cell(T1, seed):
+        return _seeded_module(lambda: SpatialGRUCell(T1, "flatten", "matrix", True, False), seed)
+
+    def inputs(B, T1, seed):
+        return tuple(_randn(B, 3, T1, seed=seed + i) for i in range(3))
+
+    cases = [
+        Case((cell(4, 50), *inputs(2, 4, 51)), "T + 1 = 4 columns, a batch of 2"),
+        Case((cell(2, 54), *inputs(1, 2, 55)), "T + 1 = 2 columns, a batch of 1"),
+        Case((cell(51, 58), *inputs(2, 51, 59)), "T + 1 = 51 columns, a batch of 2"),
+    ]
+    mistakes = [
+        ("vec is row-major here: entry (c, j) of a 3 x (T+1) matrix is element c (T+1) + j "
+         "of the vector, as X.flatten(1) gives; X.transpose(1, 2).flatten(1) is column-major",
+         lambda c, M, O, Q: _spatial_flat(c, M, O, Q, column_major=True)),
+        ("Eq. 19 resets the state before W_cq: W_cq vec(R * Q), not R * (W_cq vec(Q))",
+         lambda c, M, O, Q: _spatial_flat(c, M, O, Q, torch_reset=True)),
+        ("Eq. 20 is Q_s = (1 - Z) * Q_{s-1} + Z * C: Z weighs the candidate",
+         lambda c, M, O, Q: _spatial_flat(c, M, O, Q, swap_z=True)),
+        ("O_k enters both gates: W_zo in Z (Eq. 17) and W_ro in R (Eq. 18)",
+         lambda c, M, O, Q: _spatial_flat(c, M, O, Q, context=False)),
+    ]  # fmt: skip
+    return run_check("spatial_gru_step", fn, cases, lambda c, M, O, Q: c(M, O, Q),
+                     mistakes=mistakes, rtol=1e-9, atol=1e-12)  # fmt: skip
+
+
+def _h_joint_reference(states, order, K, how="last"):
+    from .cells import h_joint_of, visit_readout_index
+
+    return h_joint_of(list(states), visit_readout_index(tuple(order), K, how))
+
+
+def check_h_joint(fn: Callable) -> CheckResult:
+    """Exercise (03): ``fn(states, order, K)`` -> ``h^joint`` [B, 3K] (Eq. 21): for each
+    joint k = 0..K-1, the last column of the walk state right after the joint's last
+    visit, stacked joint by joint. ``states`` is the walk's list ``[Q_1, ..., Q_S]``
+    (each [B, 3, T+1]), ``order`` its 0-based joints. Against
+    :func:`scrnn_lite.cells.h_joint_of` with ``revisit_readout = "last"``."""
+    from data_tools.skeleton import joint_order
+
+    def walk(order, B, T1, seed):
+        return [_randn(B, 3, T1, seed=seed + s) for s in range(len(order))]
+
+    traveling, ids, small = joint_order("traveling"), joint_order("id"), (0, 1, 0, 2, 1)
+    cases = [
+        Case(
+            (walk(traveling, 2, 4, 60), traveling, 17),
+            "the traveling order (33 steps, 17 joints), T + 1 = 4",
+        ),
+        Case((walk(ids, 1, 3, 100), ids, 17), "the id order (17 steps), T + 1 = 3"),
+        Case((walk(small, 2, 2, 130), small, 3), "the order (0, 1, 0, 2, 1) of 3 joints"),
+    ]
+
+    def last_row(states, order, K):
+        visits = [max(s for s, k in enumerate(order) if k == j) for j in range(K)]
+        return torch.cat([states[s][:, -1, :] for s in visits], -1)
+
+    mistakes = [
+        ("Eq. 21 reads each joint's state right after its last visit (a joint is visited "
+         "up to five times)", lambda st, o, K: _h_joint_reference(st, o, K, "first")),
+        ("take the state right after the joint's last visit, not the mean over its visits",
+         lambda st, o, K: _h_joint_reference(st, o, K, "mean")),
+        ("each joint has its own state, the one right after the walk last visited it, not "
+         "the walk's final state", lambda st, o, K: torch.cat([st[-1][:, :, -1]] * K, -1)),
+        ("Q_k(:, end) is the last column of the 3 x (T+1) state, Q[:, :, -1] (three values)",
+         last_row),
+    ]  # fmt: skip
+    return run_check("h_joint", fn, cases, _h_joint_reference, mistakes=mistakes,
+                     rtol=1e-12, atol=1e-12)  # fmt: skip
 
 
 # --- notebook 04: the weighted gram loss ------------------------------------------------

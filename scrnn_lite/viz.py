@@ -728,6 +728,117 @@ def plot_joint_order(order: Sequence[int], ax=None, *, title: str | None = None)
     return ax
 
 
+def _paper17_check(k: int, what: str) -> None:
+    if k != joint_layout("paper17").n_joints:
+        raise DataError(f"{what}: the skeleton diagram has the paper's 17 joints, got K = {k}")
+
+
+def plot_joint_weights(
+    weights, query: int | None = None, ax=None, *, title: str | None = None,
+    vmax: float | None = None, colorbar: bool = True,
+):  # fmt: skip
+    """One weight per joint drawn on the paper's 17 joints (front view), e.g. the joint
+    attention ``alpha_kl`` of one query joint k (a row of Eq. 14).
+
+    ``weights`` [17]; ``query`` (0-based) is the query joint k: drawn as a white disc with
+    a thick black ring, its own weight not shown (``alpha_kk`` is not a weight). How to
+    read it: every other joint is a disc whose colour (and size) is its weight, on one
+    scale from 0 to ``vmax`` (default the largest weight shown); grey lines are the bones,
+    numbers the paper's joints (1-based). Returns the axes; ``ax.collections[0]`` holds
+    the weights as a masked array (the query masked).
+    """
+    w = np.asarray(weights, dtype=np.float64)
+    if w.ndim != 1:
+        raise DataError(f"weights: expected one weight per joint [17], got shape {w.shape}")
+    _paper17_check(len(w), "weights")
+    if query is not None and not 0 <= query < len(w):
+        raise DataError(f"query: expected a 0-based joint 0..{len(w) - 1}, got {query}")
+    layout = joint_layout("paper17")
+    xy = diagram_positions()
+    ax = ax if ax is not None else _new_axes((3.4, 4.0))
+    for k, p in enumerate(layout.parents):
+        if p >= 0:
+            ax.plot(*xy[[p, k]].T, color="0.85", lw=5, solid_capstyle="round", zorder=1)
+    mask = np.zeros(len(w), dtype=bool)
+    if query is not None:
+        mask[query] = True
+    shown = np.where(mask, np.nan, w)  # the query's own weight is no weight
+    top = float(vmax) if vmax is not None else float(np.nanmax(shown))
+    sizes = 60 + 340 * np.clip(np.where(mask, 0.0, w) / max(top, 1e-12), 0.0, 1.0)
+    dots = ax.scatter(*xy.T, s=sizes, c=shown, cmap="viridis", vmin=0.0, vmax=top,
+                      edgecolor="0.3", zorder=3)  # fmt: skip
+    if query is not None:
+        ax.scatter(*xy[query], s=260, color="white", edgecolor="black", linewidth=3, zorder=4)
+    for k, (x, y) in enumerate(xy):
+        ax.text(x, y, str(k + 1), ha="center", va="center", fontsize=7, zorder=5,
+                color="white" if not mask[k] and w[k] < 0.45 * top else "black")  # fmt: skip
+    if colorbar:
+        ax.figure.colorbar(dots, ax=ax, shrink=0.7, label="weight")
+    ax.margins(0.12)
+    ax.set_aspect("equal")
+    ax.set_axis_off()
+    default = f"weights of the joints for query joint {query + 1}" if query is not None else ""
+    ax.set_title(title if title is not None else default, fontsize=10)
+    return ax
+
+
+def _bar_weights(ax, alpha: np.ndarray, highlight=(), title: str = "") -> None:
+    """Skeleton-attention weights of one step as bars over frames 1..T, 1/T dashed."""
+    n = len(alpha)
+    colors = np.full(n, "#9db4d6", dtype=object)
+    colors[list(highlight)] = OBSERVED_COLOR
+    ax.bar(np.arange(1, n + 1), alpha, width=0.85, color=list(colors))
+    ax.axhline(1.0 / n, color="0.3", ls="--", lw=1, label=f"uniform 1/T = {1 / n:.3f}")
+    ax.set_xlim(0.5, n + 0.5)
+    ax.set_xlabel("observed frame j (1 = oldest, T = latest)")
+    ax.set_ylabel(r"$\alpha^e_j$")
+    ax.legend(fontsize=7, loc="upper left")
+    ax.set_title(title, fontsize=10)
+
+
+def _spread_extremes(a: np.ndarray, n: int, largest: bool, gap: int) -> list[int]:
+    """Up to ``n`` indices of the largest (or smallest) entries, at least ``gap`` apart."""
+    picked: list[int] = []
+    for j in np.argsort(-a if largest else a, kind="stable"):
+        if all(abs(int(j) - p) >= gap for p in picked):
+            picked.append(int(j))
+        if len(picked) == n:
+            break
+    return picked
+
+
+def plot_frame_attention(frames99, alpha_skel, *, n_poses: int = 4, title: str | None = None):
+    """The skeleton attention of one decoding step drawn on the observed frames.
+
+    ``frames99`` [T, 99] raw frames, ``alpha_skel`` [T] the weights ``alpha^e_j``
+    (Eq. 6). Top: one bar per observed frame j = 1..T, the dashed line at 1/T (every
+    frame alike, the "w/o skeleton attention" limit). Bottom: ``n_poses`` of the frames,
+    in time order, half of them with the largest weights (dark bars above, blue
+    skeletons) and half with the smallest (grey), picked at least T/8 frames apart; each
+    titled with its frame and weight. Returns the Figure; its first axes holds the bars.
+    """
+    frames = _frames(frames99, "frames99", 2)
+    a = np.asarray(alpha_skel, dtype=np.float64)
+    if a.shape != (len(frames),):
+        raise DataError(f"alpha_skel: expected one weight per frame [{len(frames)}], got {a.shape}")
+    gap = max(1, len(a) // 8)
+    high = _spread_extremes(a, (n_poses + 1) // 2, True, gap)
+    low = _spread_extremes(a, n_poses // 2, False, gap)
+    fig = _figure((max(6.5, 2.1 * n_poses), 4.8))
+    grid = fig.add_gridspec(2, n_poses, height_ratios=(1.6, 2.4))
+    bars = fig.add_subplot(grid[0, :])
+    default = r"skeleton attention $\alpha^e$ over the observed frames (Eq. 6)"
+    _bar_weights(bars, a, high, title if title is not None else default)
+    for j in low:
+        bars.patches[j].set_color("0.45")
+    for n, j in enumerate(sorted(high + low)):
+        ax = fig.add_subplot(grid[1, n], projection="3d")
+        color = OBSERVED_COLOR if j in high else "0.45"
+        plot_pose(ax, frames[j], color=color, axis_labels=False, lw=1.8, radius=900.0)
+        ax.set_title(f"frame {j + 1}: {a[j]:.4f}", fontsize=9)
+    fig.subplots_adjust(left=0.08, right=0.98, top=0.93, bottom=-0.02, hspace=0.3, wspace=0.0)
+    return fig
+
 def plot_matrix(
     matrix,
     ax=None,
@@ -910,3 +1021,131 @@ def rbf_explorer(frames):
         show_rbf(x, tau, step)
 
     return _interactive(render, {"tau": tau, "step": step})
+
+
+def _steps_and_joints(alpha_skel, alpha_joint) -> tuple[np.ndarray, np.ndarray]:
+    a = np.asarray(alpha_skel, dtype=np.float64)
+    j = np.asarray(alpha_joint, dtype=np.float64)
+    if a.ndim != 2 or j.ndim != 3 or j.shape[1] != j.shape[2] or len(a) != len(j):
+        raise DataError(
+            "alpha_skel [T', T] and alpha_joint [T', K, K] of one sample, the same T' "
+            f"steps, expected; got {a.shape} and {j.shape}"
+        )
+    _paper17_check(j.shape[1], "alpha_joint")
+    return a, j
+
+
+def show_attention_step(alpha_skel, alpha_joint, step: int = 1, query: int = 0):
+    """Both attentions of one decoding step of one sample, and a line about each.
+
+    ``alpha_skel`` [T', T] and ``alpha_joint`` [T', 17, 17] as an
+    :class:`~scrnn_lite.predictor.AttentionRecord` holds them for one sample; ``step`` is
+    n (1-based), ``query`` the query joint k (0-based). Left: ``alpha^e_j`` over the
+    observed frames; middle: the K x K joint attention of the step; right: row k of it on
+    the skeleton. Prints the step's range of ``alpha^e`` (three significant digits) and
+    the joints that joint k weighs most and least. Returns the Figure.
+    """
+    a, j = _steps_and_joints(alpha_skel, alpha_joint)
+    if not 1 <= step <= len(a):
+        raise DataError(f"step: expected n in 1..{len(a)}, got {step}")
+    K = j.shape[1]
+    if not 0 <= query < K:
+        raise DataError(f"query: expected a 0-based joint 0..{K - 1}, got {query}")
+    alpha, row = a[step - 1], j[step - 1, query]
+    names = joint_layout("paper17").names
+    others = [k for k in range(K) if k != query]
+    most, least = max(others, key=lambda k: row[k]), min(others, key=lambda k: row[k])
+    lo, hi = int(np.argmin(alpha)), int(np.argmax(alpha))
+    print(
+        f"step {step} of {len(a)}: alpha^e from {alpha[lo]:.3g} (frame {lo + 1}) to "
+        f"{alpha[hi]:.3g} (frame {hi + 1}), uniform {1 / len(alpha):.3g}; joint {query + 1} "
+        f"{names[query]} weighs {most + 1} {names[most]} most ({row[most]:.3g}) and "
+        f"{least + 1} {names[least]} least ({row[least]:.3g}), uniform {1 / (K - 1):.3g}"
+    )
+    fig = _figure((13.5, 4.2))
+    grid = fig.add_gridspec(1, 3, width_ratios=(1.2, 1.2, 1.0))
+    _bar_weights(fig.add_subplot(grid[0]), alpha, (hi,), f"step {step}: skeleton attention")
+    plot_joint_attention(j[step - 1], ax=fig.add_subplot(grid[1]))
+    plot_joint_weights(row, query, fig.add_subplot(grid[2]), vmax=float(j[step - 1].max()),
+                       title=f"row {query + 1} on the skeleton")  # fmt: skip
+    fig.subplots_adjust(left=0.05, right=0.98, bottom=0.3, top=0.92, wspace=0.45)
+    return fig
+
+
+def attention_player(alpha_skel, alpha_joint):
+    """A decoding-step slider and a query-joint menu over :func:`show_attention_step`.
+    Needs a running notebook kernel to move; returns the widget."""
+    import ipywidgets as widgets
+
+    a, j = _steps_and_joints(alpha_skel, alpha_joint)
+    step = widgets.IntSlider(value=1, min=1, max=len(a), description="step n")
+    options = [(label, k) for k, label in enumerate(_paper17_labels(j.shape[1]))]
+    query = widgets.Dropdown(options=options, value=0, description="query k")
+
+    def render(step: int, query: int) -> None:
+        show_attention_step(a, j, step, query)
+
+    return _interactive(render, {"step": step, "query": query})
+
+
+def _reading_arrays(results: Mapping, reading: str) -> tuple[np.ndarray, np.ndarray]:
+    if reading not in results:
+        raise DataError(f"reading: expected one of {list(results)}, got {reading!r}")
+    r = results[reading]
+    grad = np.asarray(r["column_grad"], dtype=np.float64)
+    change = np.asarray(r["output_change"], dtype=np.float64)
+    if grad.ndim != 1 or change.ndim != 2:
+        raise DataError(
+            f"results[{reading!r}]: expected column_grad [T+1] and output_change [T', d], "
+            f"got {grad.shape} and {change.shape}"
+        )
+    return grad, change
+
+
+def show_reading_sensitivity(results: Mapping, reading: str = "flatten"):
+    """How far the observed columns of the co-attention map reach the prediction under
+    one reading of the spatial GRU (reading notes, item 8).
+
+    ``results[reading]`` holds ``column_grad`` [T+1], the size of the gradient of one
+    prediction with respect to each column j of the co-attention contexts O (columns
+    1..T observed, T+1 the current pose), and ``output_change`` [T', d], how much every
+    predicted value moved when the skeleton attention was changed (so that only the
+    observed columns of O could carry the change). Left: the gradient per column, the
+    last one red; right: the change per step and value, on one colour scale for all
+    readings. Prints the observed columns' share of the gradient and the largest change
+    ("exactly 0" when nothing moved, bit for bit). Returns the Figure.
+    """
+    grad, change = _reading_arrays(results, reading)
+    share = grad[:-1].sum() / grad.sum() if grad.sum() > 0 else 0.0
+    biggest = float(np.abs(change).max())
+    moved = "exactly 0 (bit for bit the same)" if biggest == 0.0 else f"{biggest:.3g}"
+    print(f"{reading}: the observed columns carry {share:.1%} of the gradient; the "
+          f"prediction moves by {moved}")  # fmt: skip
+    top = max(float(np.abs(np.asarray(r["output_change"])).max()) for r in results.values())
+    fig = _figure((11.0, 3.2))
+    left, right = fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)
+    n = len(grad)
+    left.bar(np.arange(1, n + 1), grad, width=0.85,
+             color=[OBSERVED_COLOR] * (n - 1) + [PREDICTED_COLOR])  # fmt: skip
+    left.set_xlim(0.5, n + 0.5)
+    left.set_xlabel("column j of O (1..T observed, T+1 the current pose)")
+    left.set_ylabel("|gradient|")
+    left.set_title(f"{reading}: what reaches the prediction", fontsize=10)
+    plot_matrix(np.abs(change), right, title="|change of the prediction|", xlabel="value",
+                ylabel="decoding step n", cmap="magma", vmin=0.0, vmax=max(top, 1e-12))  # fmt: skip
+    fig.tight_layout()
+    return fig
+
+
+def reading_explorer(results: Mapping):
+    """A menu over the readings of :func:`show_reading_sensitivity`. Needs a running
+    notebook kernel to move; returns the widget."""
+    import ipywidgets as widgets
+
+    menu = widgets.Dropdown(options=list(results), value=next(iter(results)),
+                            description="reading")  # fmt: skip
+
+    def render(reading: str) -> None:
+        show_reading_sensitivity(results, reading)
+
+    return _interactive(render, {"reading": menu})
