@@ -15,8 +15,8 @@ the exercises' self-checks.
 
 Exercises by notebook: 01 :func:`check_rodrigues`, :func:`check_non_bone_steps`,
 :func:`check_window_starts`; 02 :func:`check_skeleton_attention`,
-:func:`check_joint_attention`, :func:`check_co_attention`; 03 :func:`check_sa_gru_step`,
-:func:`check_spatial_gru_step`, :func:`check_h_joint`; 04 :func:`check_rbf_weights`,
+:func:`check_joint_attention`, :func:`check_co_attention_context`; 03 :func:`check_sa_gru_step`,
+:func:`check_spatial_gru_step`, :func:`check_h_joint_of_walk`; 04 :func:`check_rbf_weights`,
 :func:`check_weighted_gram`, :func:`check_plane_rotation`.
 """
 
@@ -705,7 +705,7 @@ def _co_context(alpha_e, alpha_kl, M, *, divisor=None, skeleton=True, transpose=
     return O / (M.shape[1] - 1 if divisor is None else divisor)
 
 
-def check_co_attention(fn: Callable) -> CheckResult:
+def check_co_attention_context(fn: Callable) -> CheckResult:
     """Exercise (02): ``fn(alpha_e, alpha_kl, M)`` -> ``O`` [B, K, 3, T+1], Eq. 15-16, for
     skeleton weights ``alpha_e`` [B, T], joint weights ``alpha_kl`` [B, K, K] (zero
     diagonal) and joint maps ``M`` [B, K, 3, T+1], against
@@ -733,7 +733,7 @@ def check_co_attention(fn: Callable) -> CheckResult:
          "(the last column, the current pose, by alpha_kl only)",
          lambda e, a, M: _co_context(e, a, M, skeleton=False)),
     ]  # fmt: skip
-    return run_check("co_attention", fn, cases, co_attention, mistakes=mistakes,
+    return run_check("co_attention_context", fn, cases, co_attention, mistakes=mistakes,
                      rtol=1e-9, atol=1e-12)  # fmt: skip
 
 
@@ -840,13 +840,18 @@ def check_spatial_gru_step(fn: Callable) -> CheckResult:
                      mistakes=mistakes, rtol=1e-9, atol=1e-12)  # fmt: skip
 
 
-def _h_joint_reference(states, order, K, how="last"):
+def h_joint_from_walk(states, order, K: int, how: str = "last") -> torch.Tensor:
+    """``h^joint`` [B, 3K] (Eq. 21) from the walk's states ``[Q_1, ..., Q_S]`` (each
+    [B, 3, T+1]) along ``order`` (0-based joints) of ``K`` joints: joint by joint, the
+    last column of the state of its last visit (``how``: a ``revisit_readout``, item 8).
+    The reference of notebook 03's exercise, and what the lesson uses until the
+    student's version is right."""
     from .cells import h_joint_of, visit_readout_index
 
     return h_joint_of(list(states), visit_readout_index(tuple(order), K, how))
 
 
-def check_h_joint(fn: Callable) -> CheckResult:
+def check_h_joint_of_walk(fn: Callable) -> CheckResult:
     """Exercise (03): ``fn(states, order, K)`` -> ``h^joint`` [B, 3K] (Eq. 21): for each
     joint k = 0..K-1, the last column of the walk state right after the joint's last
     visit, stacked joint by joint. ``states`` is the walk's list ``[Q_1, ..., Q_S]``
@@ -873,15 +878,15 @@ def check_h_joint(fn: Callable) -> CheckResult:
 
     mistakes = [
         ("Eq. 21 reads each joint's state right after its last visit (a joint is visited "
-         "up to five times)", lambda st, o, K: _h_joint_reference(st, o, K, "first")),
+         "up to five times)", lambda st, o, K: h_joint_from_walk(st, o, K, "first")),
         ("take the state right after the joint's last visit, not the mean over its visits",
-         lambda st, o, K: _h_joint_reference(st, o, K, "mean")),
+         lambda st, o, K: h_joint_from_walk(st, o, K, "mean")),
         ("each joint has its own state, the one right after the walk last visited it, not "
          "the walk's final state", lambda st, o, K: torch.cat([st[-1][:, :, -1]] * K, -1)),
         ("Q_k(:, end) is the last column of the 3 x (T+1) state, Q[:, :, -1] (three values)",
          last_row),
     ]  # fmt: skip
-    return run_check("h_joint", fn, cases, _h_joint_reference, mistakes=mistakes,
+    return run_check("h_joint_of_walk", fn, cases, h_joint_from_walk, mistakes=mistakes,
                      rtol=1e-12, atol=1e-12)  # fmt: skip
 
 

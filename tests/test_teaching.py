@@ -316,3 +316,200 @@ def test_worked_example_gives_the_reading_notes_numbers():
     assert loss.item() == pytest.approx(
         (1 + 2 * math.exp(-2) + math.exp(-4) + 2 * math.exp(-6)) / 50
     )
+
+
+# --- answers in parts, and the checks of notebooks 02 and 03 ------------------------------
+
+
+def test_run_check_names_the_part_of_a_tuple_answer_that_is_wrong(capsys):
+    x = torch.arange(3.0, dtype=torch.float64)
+    cases = [teaching.Case((x,), "x = (0, 1, 2)")]
+
+    def reference(x):
+        return x.softmax(-1), 2 * x
+
+    def check(fn):
+        return teaching.run_check("pair", fn, cases, reference, parts=("weights", "twice"),
+                                  properties=[teaching.rows_sum_to_one])  # fmt: skip
+
+    assert check(reference)
+    assert check(lambda x: [x.softmax(-1), 2 * x])  # a list is a tuple here
+    assert check(lambda x: x).message == (
+        "\u2717 pair: returned a Tensor, expected a tuple (weights, twice) (x = (0, 1, 2))"
+    )
+    assert "returned 1 values, expected a tuple (weights, twice)" in check(lambda x: (x,)).message
+    assert "twice: entry [1] is 3, expected 2" in check(lambda x: (x.softmax(-1), 3 * x)).message
+    unnormalised = check(lambda x: (x.exp(), 2 * x))
+    assert "weights: row [] sums to" in unnormalised.message  # the property, on the first part
+
+
+def test_zero_diagonal_names_the_first_diagonal_entry_that_is_not_zero():
+    a = torch.tensor([[[0.0, 1.0], [1.0, 0.0]], [[0.0, 1.0], [0.5, 0.5]]], dtype=torch.float64)
+    assert teaching.zero_diagonal(a) == "diagonal entry [1, 1, 1] is 0.5, not 0"
+    assert teaching.zero_diagonal(a[:1]) is None
+
+
+def _skeleton_attention_by_hand(att, h, F, tau=None, mean=True, weighted=True):
+    e = torch.tanh((h @ att.U_eh.T)[:, None] + F @ att.U_ef.T + att.b_e)
+    alpha = torch.softmax((e @ att.w_e) / (att.tau if tau is None else tau), -1)
+    F_a = alpha[:, :, None] * F if weighted else F
+    return alpha, F_a.sum(1) / (F.shape[1] if mean else 1)
+
+
+def test_check_skeleton_attention(capsys):
+    from scrnn_lite.attention import SkeletonAttention
+
+    assert teaching.check_skeleton_attention(SkeletonAttention.forward)
+    assert teaching.check_skeleton_attention(_skeleton_attention_by_hand)
+    untempered = teaching.check_skeleton_attention(
+        lambda a, h, F: _skeleton_attention_by_hand(a, h, F, tau=1.0)
+    )
+    assert (
+        "alpha_e: entry" in untempered.message and "(the same with tau = 0.5)" in untempered.message
+    )
+    assert "divides the scores by tau" in untempered.message
+    summed = teaching.check_skeleton_attention(
+        lambda a, h, F: _skeleton_attention_by_hand(a, h, F, mean=False)
+    )
+    assert summed.message.split(": ")[1] == "h_a" and "mean over the T frames" in summed.message
+    unweighted = teaching.check_skeleton_attention(
+        lambda a, h, F: _skeleton_attention_by_hand(a, h, F, weighted=False)
+    )
+    assert "not the frames" in unweighted.message
+    only_weights = teaching.check_skeleton_attention(lambda a, h, F: a(h, F)[0])
+    assert "expected a tuple (alpha_e, h_a)" in only_weights.message  # fmt: skip
+
+
+def _joint_attention_by_hand(att, M, *, swap=False, mask=True, dim=-1):
+    M1 = M.sum(-1)
+    Uq, Uk = (att.U_cm, att.U_cb) if swap else (att.U_cb, att.U_cm)
+    beta = torch.tanh((M1 @ Uq.T)[:, :, None] + (M1 @ Uk.T + att.b_c)[:, None]) @ att.w_c
+    if mask:
+        beta = beta.masked_fill(torch.eye(M.shape[1], dtype=torch.bool), float("-inf"))
+    return torch.softmax(beta / att.tau, dim)
+
+
+def test_check_joint_attention(capsys):
+    from scrnn_lite.attention import JointAttention
+
+    assert teaching.check_joint_attention(JointAttention.forward)
+    assert teaching.check_joint_attention(_joint_attention_by_hand)
+    unmasked = teaching.check_joint_attention(
+        lambda a, M: _joint_attention_by_hand(a, M, mask=False)
+    )
+    assert "diagonal entry [0, 0, 0] is" in unmasked.message and ", not 0" in unmasked.message
+    assert "does not attend to itself" in unmasked.message
+    zeroed = teaching.check_joint_attention(
+        lambda a, M: (
+            _joint_attention_by_hand(a, M, mask=False) * (1 - torch.eye(M.shape[1], dtype=M.dtype))
+        )
+    )
+    assert "row [0, 0] sums to" in zeroed.message and "after the softmax" in zeroed.message
+    swapped = teaching.check_joint_attention(lambda a, M: _joint_attention_by_hand(a, M, swap=True))
+    assert "U_cb acts on the query joint k" in swapped.message
+    columns = teaching.check_joint_attention(lambda a, M: _joint_attention_by_hand(a, M, dim=-2))
+    assert "sums to" in columns.message and "the last axis" in columns.message  # fmt: skip
+
+
+def test_check_co_attention_context(capsys):
+    from scrnn_lite.attention import co_attention
+
+    assert teaching.check_co_attention_context(co_attention)
+
+    def by_hand(alpha_e, alpha_kl, M, divisor=None, skeleton=True, transpose=False):
+        G = M.clone()
+        if skeleton:
+            G[..., :-1] = G[..., :-1] * alpha_e[:, None, None, :]
+        a = alpha_kl.transpose(1, 2) if transpose else alpha_kl
+        return torch.einsum("bkl,blcj->bkcj", a, G) / (divisor or M.shape[1] - 1)
+
+    assert teaching.check_co_attention_context(by_hand)
+    assert (
+        "divide the sum by K - 1"
+        in teaching.check_co_attention_context(lambda e, a, M: by_hand(e, a, M, divisor=1)).message
+    )
+    assert (
+        "not over all K"
+        in teaching.check_co_attention_context(
+            lambda e, a, M: by_hand(e, a, M, divisor=M.shape[1])
+        ).message
+    )
+    assert (
+        "not alpha_lk"
+        in teaching.check_co_attention_context(
+            lambda e, a, M: by_hand(e, a, M, transpose=True)
+        ).message
+    )
+    assert "multiply column j of M_l by alpha^e_j" in teaching.check_co_attention_context(
+        lambda e, a, M: by_hand(e, a, M, skeleton=False)).message  # fmt: skip
+
+
+def test_check_sa_gru_step(capsys):
+    from scrnn_lite.cells import SAGRUCell
+
+    assert teaching.check_sa_gru_step(SAGRUCell.forward)
+
+    def by_hand(cell, x, h, h_a, torch_style=False, context=True):
+        a = h_a if context else 0 * h_a
+        z = torch.sigmoid(x @ cell.W_zx.T + h @ cell.W_zh.T + a @ cell.W_za.T + cell.b_z)
+        r = torch.sigmoid(x @ cell.W_rx.T + h @ cell.W_rh.T + a @ cell.W_ra.T + cell.b_r)
+        if torch_style:  # torch.nn.GRUCell: reset after the matrix, z on the old state
+            c = torch.tanh(x @ cell.W_cx.T + r * (h @ cell.W_ch.T) + cell.b_c)
+            return (1 - z) * c + z * h
+        c = torch.tanh(x @ cell.W_cx.T + (r * h) @ cell.W_ch.T + cell.b_c)
+        return (1 - z) * h + z * c
+
+    assert teaching.check_sa_gru_step(by_hand)
+    torch_style = teaching.check_sa_gru_step(lambda *a: by_hand(*a, torch_style=True))
+    assert not torch_style and "off by" in torch_style.message
+    no_context = teaching.check_sa_gru_step(lambda *a: by_hand(*a, context=False))
+    assert "h_a enters both gates" in no_context.message
+    assert "returned shape (2, 6), expected (2, 5)" in teaching.check_sa_gru_step(
+        lambda cell, x, h, h_a: x).message  # fmt: skip
+
+
+def test_check_spatial_gru_step(capsys):
+    from scrnn_lite.cells import SpatialGRUCell
+
+    assert teaching.check_spatial_gru_step(SpatialGRUCell.forward)
+
+    def by_hand(cell, M, O, Q, column_major=False):
+        def P(W, X):
+            Y = X.transpose(1, 2) if column_major else X
+            out = (Y.flatten(1) @ W.T).view_as(Y)
+            return out.transpose(1, 2) if column_major else out
+
+        Z = torch.sigmoid(P(cell.W_zm, M) + P(cell.W_zq, Q) + P(cell.W_zo, O) + cell.B_z)
+        R = torch.sigmoid(P(cell.W_rm, M) + P(cell.W_rq, Q) + P(cell.W_ro, O) + cell.B_r)
+        C = torch.tanh(P(cell.W_cm, M) + P(cell.W_cq, R * Q) + cell.B_c)
+        return (1 - Z) * Q + Z * C
+
+    assert teaching.check_spatial_gru_step(by_hand)
+    column_major = teaching.check_spatial_gru_step(lambda *a: by_hand(*a, column_major=True))
+    assert "vec is row-major here" in column_major.message
+    assert "(T + 1 = 4 columns, a batch of 2)" in column_major.message
+
+
+def test_check_h_joint_and_its_reference(capsys):
+    order = (0, 1, 0, 2, 1)
+    states = [torch.full((1, 3, 2), float(s), dtype=torch.float64) for s in range(len(order))]
+    states[2][0, :, -1] = torch.tensor([20.0, 21.0, 22.0], dtype=torch.float64)
+    got = teaching.h_joint_from_walk(states, order, 3)
+    # joint 0: step 2, joint 1: step 4, joint 2: step 3 (0-based), last columns
+    assert got.tolist() == [[20.0, 21.0, 22.0, 4.0, 4.0, 4.0, 3.0, 3.0, 3.0]]
+    assert teaching.h_joint_from_walk(states, order, 3, "first")[0, :3].tolist() == [0.0] * 3
+    assert teaching.check_h_joint_of_walk(teaching.h_joint_from_walk)
+
+    def first_visits(states, order, K):
+        return torch.cat([states[list(order).index(k)][:, :, -1] for k in range(K)], -1)
+
+    assert "after its last visit" in teaching.check_h_joint_of_walk(first_visits).message
+    final_state = teaching.check_h_joint_of_walk(
+        lambda st, o, K: torch.cat([st[-1][:, :, -1]] * K, -1)
+    )
+    assert "not the walk's final state" in final_state.message
+    rows = teaching.check_h_joint_of_walk(
+        lambda st, o, K: torch.cat([st[max(s for s, j in enumerate(o) if j == k)][:, -1]
+                                    for k in range(K)], -1))  # fmt: skip
+    assert "returned shape (2, 68), expected (2, 51)" in rows.message
+    assert "the last column of the 3 x (T+1) state" in rows.message

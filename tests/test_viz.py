@@ -443,3 +443,126 @@ def test_rbf_explorer_redraws_for_each_tau(capsys):
     capsys.readouterr()
     tau.value = 0.5
     assert _redrawn(capsys.readouterr().out).startswith("tau = 0.5, t' = 4:")
+
+
+# --- attention on the frames and on the skeleton (notebook 02) --------------------------
+
+
+def _joint_weights(seed, k=17, steps=1):
+    """Rows of softmax weights over l != k: [steps, k, k], zero diagonal."""
+    rng = np.random.default_rng(seed)
+    w = np.exp(rng.normal(size=(steps, k, k)))
+    w[:, np.arange(k), np.arange(k)] = 0.0
+    return w / w.sum(-1, keepdims=True)
+
+
+def test_plot_joint_weights_colours_every_joint_but_the_query():
+    w = _joint_weights(21)[0, 13]
+    ax = viz.plot_joint_weights(w, query=13)
+    dots = ax.collections[0]
+    shown = dots.get_array()
+    assert shown.mask.tolist() == [k == 13 for k in range(17)]
+    np.testing.assert_allclose(shown.compressed(), np.delete(w, 13))
+    np.testing.assert_allclose(dots.get_offsets(), viz.diagram_positions())
+    assert dots.get_clim() == (0.0, np.delete(w, 13).max())
+    big, small = int(np.argmax(np.where(np.arange(17) == 13, -1, w))), int(np.argmin(w))
+    assert dots.get_sizes()[big] > dots.get_sizes()[small]
+    assert [t.get_text() for t in ax.texts] == [str(k + 1) for k in range(17)]
+    assert viz.plot_joint_weights(w, 13, vmax=1.0).collections[0].get_clim() == (0.0, 1.0)
+
+
+def test_plot_joint_weights_rejects_other_skeletons_and_joints():
+    with pytest.raises(DataError, match="the paper's 17 joints, got K = 5"):
+        viz.plot_joint_weights(np.ones(5) / 5)
+    with pytest.raises(DataError, match="query: expected a 0-based joint 0..16, got 17"):
+        viz.plot_joint_weights(np.ones(17) / 17, query=17)
+
+
+def test_plot_frame_attention_draws_the_weights_and_the_extreme_frames():
+    frames = _frames(40, seed=22)
+    alpha = np.exp(np.sin(np.arange(40) / 3.0))
+    alpha /= alpha.sum()
+    fig = viz.plot_frame_attention(frames, alpha, n_poses=4)
+    bars = fig.axes[0].patches
+    np.testing.assert_allclose([b.get_height() for b in bars], alpha)
+    assert [b.get_x() + b.get_width() / 2 for b in bars] == list(range(1, 41))
+    titles = [ax.get_title() for ax in fig.axes[1:]]
+    frames_shown = [int(t.split(":")[0].split()[1]) for t in titles]
+    assert frames_shown == sorted(frames_shown) and len(frames_shown) == 4
+    assert int(np.argmax(alpha)) + 1 in frames_shown and int(np.argmin(alpha)) + 1 in frames_shown
+    assert min(np.diff(frames_shown)) >= 40 // 8  # spread over the window
+    assert all(len(_line3d(ax)) == 31 for ax in fig.axes[1:])
+    with pytest.raises(DataError, match=r"alpha_skel: expected one weight per frame \[40\]"):
+        viz.plot_frame_attention(frames, alpha[:-1])
+
+
+def test_show_attention_step_prints_both_attentions_of_the_step(capsys):
+    alpha_skel = np.full((3, 10), 0.1)
+    alpha_skel[1, 6], alpha_skel[1, 2] = 0.19, 0.01
+    alpha_joint = _joint_weights(23, steps=3)
+    row = alpha_joint[1, 4]
+    most, least = int(np.argmax(row)), int(np.argmin(np.where(row > 0, row, 1.0)))
+    fig = viz.show_attention_step(alpha_skel, alpha_joint, step=2, query=4)
+    line = capsys.readouterr().out.strip()
+    assert line.startswith("step 2 of 3: alpha^e from 0.01 (frame 3) to 0.19 (frame 7), "
+                           "uniform 0.1; joint 5 LeftUpLeg weighs ")  # fmt: skip
+    assert f" {most + 1} " in line.split("weighs")[1].split("most")[0]
+    assert f"and {least + 1} " in line and line.endswith("uniform 0.0625")
+    np.testing.assert_allclose([b.get_height() for b in fig.axes[0].patches], alpha_skel[1])
+    with pytest.raises(DataError, match="step: expected n in 1..3, got 4"):
+        viz.show_attention_step(alpha_skel, alpha_joint, step=4)
+    with pytest.raises(DataError, match="the same T' steps"):
+        viz.show_attention_step(alpha_skel[:2], alpha_joint)
+
+
+def test_attention_player_redraws_for_each_step_and_query(capsys):
+    alpha_skel = np.full((4, 6), 1 / 6)
+    player = viz.attention_player(alpha_skel, _joint_weights(24, steps=4))
+    step, query = player.children[0].children
+    assert (step.min, step.max, query.value) == (1, 4, 0)
+    assert query.options[13] == ("14 LeftHand", 13)
+    capsys.readouterr()
+    step.value = 3
+    assert _redrawn(capsys.readouterr().out).startswith("step 3 of 4:")
+    query.value = 13
+    assert "joint 14 LeftHand weighs" in _redrawn(capsys.readouterr().out)
+
+
+# --- the readings of the spatial GRU (notebook 03) ----------------------------------------
+
+
+def _reading_results():
+    grad = np.arange(1.0, 6.0)  # columns 1..4 observed, 5 the current pose
+    return {
+        "flatten": {"column_grad": grad, "output_change": np.full((2, 3), 1e-5)},
+        "left3x3": {"column_grad": np.array([0, 0, 0, 0, 5.0]),
+                    "output_change": np.zeros((2, 3))},
+    }  # fmt: skip
+
+
+def test_show_reading_sensitivity_prints_the_share_of_the_history(capsys):
+    results = _reading_results()
+    fig = viz.show_reading_sensitivity(results, "flatten")
+    assert capsys.readouterr().out == (
+        "flatten: the observed columns carry 66.7% of the gradient; the prediction moves by 1e-05\n"
+    )
+    left, right = fig.axes[:2]
+    np.testing.assert_allclose(
+        [b.get_height() for b in left.patches], results["flatten"]["column_grad"]
+    )
+    assert right.images[0].get_clim() == (0.0, 1e-5)  # one scale for every reading
+    viz.show_reading_sensitivity(results, "left3x3")
+    assert capsys.readouterr().out == (
+        "left3x3: the observed columns carry 0.0% of the gradient; the prediction moves by "
+        "exactly 0 (bit for bit the same)\n"
+    )
+    with pytest.raises(DataError, match="reading: expected one of"):
+        viz.show_reading_sensitivity(results, "per_column")
+
+
+def test_reading_explorer_redraws_for_each_reading(capsys):
+    menu = viz.reading_explorer(_reading_results()).children[0].children[0]
+    assert menu.options == ("flatten", "left3x3")
+    capsys.readouterr()
+    menu.value = "left3x3"
+    assert _redrawn(capsys.readouterr().out).startswith("left3x3: the observed columns carry 0.0%")
