@@ -839,6 +839,7 @@ def plot_frame_attention(frames99, alpha_skel, *, n_poses: int = 4, title: str |
     fig.subplots_adjust(left=0.08, right=0.98, top=0.93, bottom=-0.02, hspace=0.3, wspace=0.0)
     return fig
 
+
 def plot_matrix(
     matrix,
     ax=None,

@@ -307,3 +307,7 @@ def test_find_notebooks_lists_the_lessons_in_order(tmp_path):
     (tmp_path / "01_a.ipynb").write_text(json.dumps(tiny_notebook("1")))
     (tmp_path / "scratch.ipynb").write_text(json.dumps(tiny_notebook("1")))
     assert [p.name for p in notebooks.find_notebooks(tmp_path)] == ["01_a.ipynb"]
+
+
+def test_the_lessons_on_the_model_are_there():
+    assert {"02_sca_attention.ipynb", "03_sc_gru.ipynb"} <= set(IDS)
