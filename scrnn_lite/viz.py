@@ -834,11 +834,31 @@ def show_frame(frames99, frame: int = 0, *, fps: float = 1000.0 / FRAME_MS):
     return fig
 
 
+# matplotlib's inline backend in a notebook, under its names old and new
+_INLINE_BACKENDS = ("inline", "module://matplotlib_inline.backend_inline")
+
+
+def _show_inline_figures() -> None:
+    """Show (and close) the open figures now, where a notebook draws them inline.
+
+    ipywidgets shows inline figures inside the widget itself, but only under the backend's
+    old name; matplotlib >= 3.9 calls it "inline". Without this the first picture lands
+    below the widget and a moved slider redraws the text but not the picture."""
+    import matplotlib
+
+    if matplotlib.get_backend() in _INLINE_BACKENDS:
+        _plt().show()
+
+
 def _interactive(render, controls: dict, header: list | None = None):
     """``render(**values)`` redrawn below ``controls`` whenever one of them moves."""
     import ipywidgets as widgets
 
-    out = widgets.interactive_output(render, controls)
+    def draw(**values) -> None:
+        render(**values)
+        _show_inline_figures()
+
+    out = widgets.interactive_output(draw, controls)
     return widgets.VBox([widgets.HBox(header or list(controls.values())), out])
 
 

@@ -443,3 +443,28 @@ def test_rbf_explorer_redraws_for_each_tau(capsys):
     capsys.readouterr()
     tau.value = 0.5
     assert _redrawn(capsys.readouterr().out).startswith("tau = 0.5, t' = 4:")
+
+
+@pytest.mark.slow
+def test_a_players_pictures_are_drawn_inside_it_in_a_notebook_kernel(tmp_path):
+    """Under the inline backend each picture of a player is shown in the player's own
+    output, the first one and the one after a move; none lands in a cell's outputs."""
+    import nbformat
+
+    from scrnn_lite import notebooks
+
+    nb = nbformat.v4.new_notebook()
+    nb.metadata.kernelspec = {"name": "python3", "display_name": "Python 3", "language": "python"}
+    nb.cells = [nbformat.v4.new_code_cell(source) for source in (
+        "import numpy as np\nfrom scrnn_lite import teaching, viz\nteaching.setup()\n"
+        "player = viz.skeleton_player(np.zeros((3, 99)))\nplayer",
+        "player.children[0].children[1].value = 2",
+    )]  # fmt: skip
+    notebooks.execute(nb, tmp_path)
+    for cell in nb.cells:
+        assert not [out for out in cell.outputs if "image/png" in out.get("data", {})]
+    state = nb.metadata.widgets[notebooks.WIDGET_STATE]["state"]
+    (shown,) = [m["state"]["outputs"] for m in state.values() if m["model_name"] == "OutputModel"]
+    assert [out["output_type"] for out in shown] == ["stream", "display_data"]
+    assert shown[0]["text"].startswith("frame 2 of 0..2 (0.08 s)")
+    assert "image/png" in shown[1]["data"]
