@@ -45,18 +45,50 @@ def normalized(requirement: str) -> str:
     return re.sub(r"\s+", "", requirement).lower()
 
 
+CPU_TORCH_INDEX = "--extra-index-url https://download.pytorch.org/whl/cpu"
+
+
+def pip_requirements() -> list[str]:
+    """The pip section's requirements: its entries less the options (``-e .``, an index)."""
+    return [e for e in environment_pip() if not e.startswith("-")]
+
+
 def test_environment_yml_lists_the_runtime_and_dev_dependencies_of_pyproject():
     project = pyproject()["project"]
     want = project["dependencies"] + project["optional-dependencies"]["dev"]
-    got = [e for e in environment_pip() if e != "-e ."]
-    assert sorted(map(normalized, got)) == sorted(map(normalized, want))
+    assert sorted(map(normalized, pip_requirements())) == sorted(map(normalized, want))
     assert "-e ." in environment_pip()  # the kit itself, editable
+
+
+def test_environment_yml_gets_the_cpu_build_of_torch():
+    """pip reads the section as a requirements file: the CPU index is added to PyPI (not
+    put in its place, where nbval and the rest are not), before torch is read."""
+    entries = environment_pip()
+    assert [e for e in entries if e.startswith("-")] == [CPU_TORCH_INDEX, "-e ."]
+    assert entries.index(CPU_TORCH_INDEX) < entries.index(TORCH_PIN)
 
 
 def test_environment_yml_parser_reads_the_pip_section():
     entries = environment_pip()
-    assert entries[0] == TORCH_PIN and entries[-1] == "-e ."
+    assert entries[:2] == [CPU_TORCH_INDEX, TORCH_PIN] and entries[-1] == "-e ."
     assert "python=3.11" not in entries  # a conda entry, not a pip one
+
+
+def test_environment_yml_is_what_conda_and_repo2docker_read():
+    """Read as YAML, as conda and repo2docker do: one environment from conda-forge with
+    Python 3.11 and pip, and the pip section the text parser above reads."""
+    yaml = pytest.importorskip("yaml")
+    from packaging.requirements import Requirement
+
+    env = yaml.safe_load((REPO / "environment.yml").read_text())
+    assert set(env) == {"name", "channels", "dependencies"}
+    assert env["name"] == "scrnn-kit" and env["channels"] == ["conda-forge"]
+    conda = [d for d in env["dependencies"] if isinstance(d, str)]
+    sections = [d for d in env["dependencies"] if not isinstance(d, str)]
+    assert conda == ["python=3.11", "pip"]
+    assert sections == [{"pip": environment_pip()}]
+    for requirement in pip_requirements():
+        Requirement(requirement)  # raises on anything pip would not read as one
 
 
 def test_torch_is_pinned_exactly_in_both_files():
@@ -105,6 +137,49 @@ def test_readme_fresh_machine_commands_match_the_ci_script():
     venv = tests[: -len(ci)]
     assert venv == "python3 -m venv .venv && . .venv/bin/activate && "
     assert demo == venv + "pip install -e . && scrnn demo"
+
+
+def ci_chromium_step() -> str:
+    """The lines of ``.ci/run`` that install Chromium for the browser test."""
+    text = (REPO / ".ci" / "run").read_text()
+    start = text.index("# tests/test_browser.py drives the system's Chromium")
+    end = text.index("# --- the README's test command")
+    return text[start:end]
+
+
+def fake_tools(folder: Path, **scripts: str) -> Path:
+    """A folder of executables named like the tools, each running its shell script."""
+    folder.mkdir()
+    for name, body in scripts.items():
+        tool = folder / name.replace("_", "-")
+        tool.write_text(f"#!/bin/sh\n{body}\n")
+        tool.chmod(0o755)
+    return folder
+
+
+def run_ci_step(step: str, path: Path) -> subprocess.CompletedProcess:
+    bash = shutil.which("bash") or pytest.skip("no bash")
+    return subprocess.run([bash, "-c", f"set -euo pipefail\n{step}\necho went on"],
+                          env={"PATH": str(path)}, capture_output=True, text=True,
+                          timeout=60)  # fmt: skip
+
+
+def test_ci_installs_chromium_when_missing_and_goes_on_when_it_cannot(tmp_path):
+    step = ci_chromium_step()
+    log = tmp_path / "apt.log"
+    failing = fake_tools(tmp_path / "offline", apt_get=f'echo "$@" >> {log}; exit 100')
+    done = run_ci_step(step, failing)
+    assert done.returncode == 0 and done.stdout.splitlines() == [
+        "Chromium could not be installed: the browser test will be skipped", "went on"]  # fmt: skip
+    assert log.read_text().splitlines() == ["update -qq"]
+    working = fake_tools(tmp_path / "online", apt_get=f'echo "$@" >> {log}')
+    log.unlink()
+    assert run_ci_step(step, working).stdout == "went on\n"
+    assert log.read_text().splitlines() == [
+        "update -qq", "install -y -qq --no-install-recommends chromium"]  # fmt: skip
+    present = fake_tools(tmp_path / "present", chromium="", apt_get=f"echo $@ >> {log}")
+    log.unlink()
+    assert run_ci_step(step, present).stdout == "went on\n" and not log.exists()
 
 
 def test_readme_names_the_pinned_torch():
