@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import os
+import secrets
 import shutil
 import signal
 import socket
@@ -28,7 +29,6 @@ from scrnn_lite import notebooks
 
 REPO = Path(__file__).resolve().parent.parent
 NOTEBOOK = REPO / "notebooks" / "01_data.ipynb"
-TOKEN = "scrnn-kit-browser-test"
 SERVER_START_S = 90
 RUN_ALL_S = 300  # the notebook takes about 15 s under nbval; a loaded machine, far more
 SLIDER_S = 60
@@ -107,8 +107,8 @@ def server_log_tail(log: Path, lines: int = 30) -> str:
     return "\n".join(text[-lines:])
 
 
-def wait_for_server(proc: subprocess.Popen, port: int, log: Path) -> None:
-    url = f"http://127.0.0.1:{port}/api/status?token={TOKEN}"
+def wait_for_server(proc: subprocess.Popen, port: int, token: str, log: Path) -> None:
+    url = f"http://127.0.0.1:{port}/api/status?token={token}"
     deadline = time.monotonic() + SERVER_START_S
     while time.monotonic() < deadline:
         if proc.poll() is not None:
@@ -131,9 +131,10 @@ def lab(tmp_path):
     notebook = fresh_copy(root)
     env = jupyter_home(tmp_path / "jupyter")
     port, log = free_port(), tmp_path / "jupyterlab.log"
+    token = secrets.token_hex(16)  # other users of this machine stay out
     args = [sys.executable, "-m", "jupyterlab", "--no-browser", "--allow-root",
             "--expose-app-in-browser", f"--ServerApp.port={port}", "--ServerApp.ip=127.0.0.1",
-            "--ServerApp.port_retries=0", f"--IdentityProvider.token={TOKEN}",
+            "--ServerApp.port_retries=0", f"--IdentityProvider.token={token}",
             f"--ServerApp.root_dir={root}", "--LabApp.news_url=None",
             "--LabApp.check_for_updates_class=jupyterlab.NeverCheckForUpdate"]  # fmt: skip
     with log.open("wb") as out:
@@ -141,8 +142,8 @@ def lab(tmp_path):
         proc = subprocess.Popen(args, cwd=root, env=env, stdout=out, stderr=subprocess.STDOUT,
                                 stdin=subprocess.DEVNULL, start_new_session=True)  # fmt: skip
     try:
-        wait_for_server(proc, port, log)
-        yield f"http://127.0.0.1:{port}/lab/tree/{notebook.name}?token={TOKEN}", log
+        wait_for_server(proc, port, token, log)
+        yield f"http://127.0.0.1:{port}/lab/tree/{notebook.name}?token={token}", log
     finally:
         stop(proc)
 
@@ -177,6 +178,17 @@ def page(tmp_path):
             yield context.pages[0] if context.pages else context.new_page()
         finally:
             context.close()
+
+
+@pytest.fixture
+def screenshot(page, tmp_path, capsys):
+    """The page as the test left it, passed or failed, saved beside the player's
+    screenshots; the path is printed."""
+    path = tmp_path / "01_data-page.png"
+    yield path
+    page.screenshot(path=path)
+    with capsys.disabled():
+        print(f"\nnotebook 01 in Chromium: {path} (the player: {tmp_path}/01_data-player-*.png)")
 
 
 # --- what the page is asked (JupyterLab exposes its app as window.jupyterapp) ---------
@@ -250,7 +262,7 @@ def wait_for_redraw(player, before: tuple[str, str, str]) -> tuple[str, str, str
 
 @pytest.mark.slow
 def test_notebook_01_runs_in_jupyterlab_and_its_frame_slider_redraws_the_skeleton(
-    page, lab, tmp_path, capsys
+    page, lab, screenshot, tmp_path
 ):
     url, log = lab
     page.set_default_timeout(SERVER_START_S * 1000)
@@ -293,7 +305,3 @@ def test_notebook_01_runs_in_jupyterlab_and_its_frame_slider_redraws_the_skeleto
     shot_after = tmp_path / "01_data-player-moved.png"
     player.screenshot(path=shot_after)
     assert shot_before.read_bytes() != shot_after.read_bytes()
-    shot_page = tmp_path / "01_data-page.png"
-    page.screenshot(path=shot_page)
-    with capsys.disabled():
-        print(f"\nnotebook 01 in Chromium: {shot_before}, {shot_after.name}, {shot_page.name}")
