@@ -600,6 +600,82 @@ def plot_loss_curves(log_rows: Sequence[Mapping], ax=None):
     return ax
 
 
+def plot_training_runs(runs: Mapping[str, Sequence[Mapping]], selected: str | None = None,
+                       ax=None):  # fmt: skip
+    """The training loss against the step of several runs on one axes (log scale).
+
+    ``runs``: a label -> the run's log rows (as for :func:`plot_loss_curves`: rows with
+    "step" and "loss"; others are ignored). The ``selected`` run (default: the first) is
+    drawn bold in colour and named in the legend, the others thin and grey behind it, so
+    that one run can be read against the rest. Returns the axes.
+    """
+    if not runs:
+        raise DataError("runs: no run to plot")
+    selected = next(iter(runs)) if selected is None else selected
+    if selected not in runs:
+        raise DataError(f"selected: {selected!r} is not one of the runs {list(runs)}")
+    ax = ax if ax is not None else _new_axes((6.0, 3.5))
+    positive = True
+    for label, rows in runs.items():
+        steps, loss = _points(rows, "loss")
+        if not len(steps):
+            raise DataError(f"runs[{label!r}]: no row has a 'loss'")
+        positive = positive and bool(np.all(loss > 0))
+        if label == selected:
+            ax.plot(steps, loss, color="C0", lw=2.0, zorder=3, label=str(label))
+        else:
+            ax.plot(steps, loss, color="0.7", lw=0.8, zorder=2)
+    if positive:
+        ax.set_yscale("log")
+    ax.set_xlabel("step")
+    ax.set_ylabel("training loss")
+    ax.legend(loc="upper right", fontsize=8)
+    return ax
+
+
+def _loss_summary(label: str, rows: Sequence[Mapping]) -> str:
+    steps, loss = _points(rows, "loss")
+    low = int(np.argmin(loss))
+    return (
+        f"{label}: training loss {loss[0]:.3f} at step {steps[0]:.0f}, {loss[-1]:.3f} at step "
+        f"{steps[-1]:.0f} (lowest {loss[low]:.3f}, step {steps[low]:.0f})"
+    )
+
+
+def show_training_runs(runs: Mapping[str, Sequence[Mapping]], selected: str | None = None,
+                       *, title: str = "training runs"):  # fmt: skip
+    """:func:`plot_training_runs` in a figure of its own, and one printed line for the
+    ``selected`` run: its first and last training loss and its lowest (three decimals).
+    What :func:`training_runs_explorer` shows for each position of its slider. Returns
+    the Figure."""
+    fig = _figure((6.0, 3.3))
+    ax = fig.add_subplot()
+    plot_training_runs(runs, selected, ax)
+    ax.set_title(title)
+    fig.tight_layout()
+    selected = next(iter(runs)) if selected is None else selected
+    print(_loss_summary(str(selected), runs[selected]))
+    return fig
+
+
+def training_runs_explorer(runs: Mapping[str, Sequence[Mapping]], *, description: str = "run",
+                           title: str = "training runs"):  # fmt: skip
+    """A slider over the labels of ``runs`` (in their order) that redraws
+    :func:`show_training_runs` with that run selected. Needs a running notebook kernel to
+    move; returns the widget."""
+    import ipywidgets as widgets
+
+    if not runs:
+        raise DataError("runs: no run to plot")
+    slider = widgets.SelectionSlider(options=list(runs), value=next(iter(runs)),
+                                     description=description)  # fmt: skip
+
+    def render(selected: str) -> None:
+        show_training_runs(runs, selected, title=title)
+
+    return _interactive(render, {"selected": slider})
+
+
 _METRIC_LABELS = {"euler": "Euler-angle error", "mpjpe_mm": "MPJPE (mm)"}
 
 

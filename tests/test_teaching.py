@@ -316,3 +316,134 @@ def test_worked_example_gives_the_reading_notes_numbers():
     assert loss.item() == pytest.approx(
         (1 + 2 * math.exp(-2) + math.exp(-4) + 2 * math.exp(-6)) / 50
     )
+
+
+# --- notebook 05: training ------------------------------------------------------------------
+
+
+def test_check_step_decay(capsys):
+    right = teaching.check_step_decay(lambda step, lr, decay, every: lr * decay ** (step // every))
+    assert right and right.message == "\u2713 step_decay: right at all 21 steps of 3 schedules"
+    every_step = teaching.check_step_decay(lambda step, lr, decay, every: lr * decay**step)
+    assert every_step.message == (
+        "\u2717 step_decay: at step 1 (lr 0.5, decay 0.1, every 10) the rate is 0.05, expected "
+        "0.5. Hint: the rate drops once every `every` steps, not at every step: "
+        "decay ** (step // every)"
+    )
+    smooth = teaching.check_step_decay(lambda step, lr, decay, every: lr * decay ** (step / every))
+    assert "floor division" in smooth.message
+    early = teaching.check_step_decay(
+        lambda step, lr, decay, every: lr * decay ** ((step + 1) // every)
+    )
+    assert "at step 9 " in early.message and "the first drop comes at step `every`" in early.message
+    as_tensor = teaching.check_step_decay(
+        lambda step, lr, decay, every: torch.tensor(lr * decay ** (step // every))
+    )
+    assert "returned a Tensor, expected a float" in as_tensor.message
+    numpy_float = teaching.check_step_decay(
+        lambda step, lr, decay, every: np.float64(lr) * decay ** (step // every)
+    )
+    assert numpy_float
+    off = teaching.check_step_decay(lambda step, lr, decay, every: 0.5 * decay ** (step // every))
+    assert off.message.startswith("\u2717 step_decay: at step 0 (lr 0.0005, decay 0.95, every "
+                                  "10000) the rate is 0.5, expected 0.0005")  # fmt: skip
+    assert "Hint" not in off.message
+
+
+def right_clip(grads, max_norm):
+    norm = torch.sqrt(sum((g**2).sum() for g in grads))
+    return [g * min(1.0, max_norm / norm.item()) for g in grads]
+
+
+def test_check_clip_grad_norm(capsys):
+    assert teaching.check_clip_grad_norm(right_clip)  # without torch's 1e-6: still right
+    in_place = teaching.check_clip_grad_norm(
+        lambda grads, c: (torch.nn.utils.clip_grad_norm_(
+            [torch.nn.Parameter(torch.zeros_like(g)) for g in grads], c), grads)[1]
+    )  # fmt: skip
+    assert not in_place  # the parameters' gradients were never set: nothing was clipped
+    per_tensor = teaching.check_clip_grad_norm(
+        lambda grads, c: [g * min(1.0, c / g.norm().item()) for g in grads]
+    )
+    assert per_tensor.message.startswith("\u2717 clip_grad_norm: gradient 0: entry [0, 0]")
+    assert "(three gradients of norm 3.455, max_norm 1)" in per_tensor.message
+    assert "one norm over every entry of every tensor" in per_tensor.message
+    always = teaching.check_clip_grad_norm(
+        lambda grads, c: [g * c / torch.sqrt(sum((x**2).sum() for x in grads)) for g in grads]
+    )
+    assert "max_norm 100" in always.message and "min(1, max_norm / norm)" in always.message
+    sum_of_norms = teaching.check_clip_grad_norm(
+        lambda grads, c: [g * min(1.0, c / sum(x.norm().item() for x in grads)) for g in grads]
+    )
+    assert "not the sum of the tensors' norms" in sum_of_norms.message
+    flat = teaching.check_clip_grad_norm(lambda grads, c: torch.cat([g.flatten() for g in grads]))
+    assert "returned a Tensor, expected a list of 3 tensors" in flat.message
+    fewer = teaching.check_clip_grad_norm(lambda grads, c: right_clip(grads, c)[:-1])
+    assert "returned 2 tensors, expected 3, one per gradient" in fewer.message
+
+
+def test_clip_reference_is_torch_and_leaves_its_input_alone():
+    grads = [torch.tensor([3.0, 4.0]).double(), torch.tensor([12.0]).double()]
+    clipped = teaching.clip_reference(grads, 1.3)  # global norm 13
+    torch.testing.assert_close(clipped[0], torch.tensor([0.3, 0.4], dtype=torch.float64))
+    torch.testing.assert_close(clipped[1], torch.tensor([1.2], dtype=torch.float64))
+    assert grads[0].tolist() == [3.0, 4.0]
+
+
+def right_update(model, loss, optimizer, grad_clip):
+    optimizer.zero_grad()
+    loss.backward()
+    if grad_clip is not None:
+        torch.nn.utils.clip_grad_norm_(model.parameters(), grad_clip)
+    optimizer.step()
+
+
+def update_clip_after_step(model, loss, optimizer, grad_clip):
+    optimizer.zero_grad()
+    loss.backward()
+    optimizer.step()
+    if grad_clip is not None:
+        torch.nn.utils.clip_grad_norm_(model.parameters(), grad_clip)
+
+
+def update_zero_after_backward(model, loss, optimizer, grad_clip):
+    loss.backward()
+    optimizer.zero_grad()
+    optimizer.step()
+
+
+def update_always_clip(model, loss, optimizer, grad_clip):
+    optimizer.zero_grad()
+    loss.backward()
+    torch.nn.utils.clip_grad_norm_(model.parameters(), grad_clip)
+    optimizer.step()
+
+
+def test_check_update(capsys):
+    right = teaching.check_update(right_update)
+    assert right.message == (
+        "\u2713 update: the same weights as train_step after 3 steps, in all 2 cases"
+    )
+    no_zero = teaching.check_update(teaching._update_no_zero_grad)
+    assert no_zero.message.startswith(
+        "\u2717 update: after step 2 the weights differ from train_step's in "
+    )  # step 1 is right: the gradients start at zero
+    assert "call optimizer.zero_grad() before loss.backward()" in no_zero.message
+    for wrong in (teaching._update_no_clip, update_clip_after_step):
+        message = teaching.check_update(wrong).message
+        assert "after step 1" in message and "(SGD with momentum 0.9, grad_clip 0.03)" in message
+        assert "clip the gradients between loss.backward() and optimizer.step()" in message
+    each = teaching.check_update(teaching._update_clip_each)
+    assert "one global norm, not one per tensor" in each.message
+    wiped = teaching.check_update(update_zero_after_backward)
+    assert "the weights did not move" in wiped.message
+    no_none = teaching.check_update(update_always_clip)
+    assert no_none.message.startswith("\u2717 update: update_always_clip raised TypeError")
+    assert no_none.message.endswith("(Adam, grad_clip None (no clipping))")
+    assert "not written yet" in teaching.check_update(stub).message
+
+
+def test_check_update_leaves_the_global_random_state_alone():
+    before = torch.random.get_rng_state()
+    teaching.check_update(right_update)
+    assert torch.equal(torch.random.get_rng_state(), before)

@@ -274,6 +274,51 @@ def test_loss_curves_need_some_data():
         viz.plot_loss_curves([{"loss": 1.0}])
 
 
+RUNS = {
+    "0.001": [{"step": 1, "loss": 4.0}, {"step": 2, "loss": 3.0}, {"step": 3, "loss": 2.5}],
+    "0.01": [{"step": 1, "loss": 4.0}, {"step": 2, "val_error": 9.0}, {"step": 2, "loss": 1.0},
+             {"step": 3, "loss": 1.5}],
+}  # fmt: skip
+
+
+def test_training_runs_draw_the_selected_run_bold_and_the_others_grey():
+    ax = viz.plot_training_runs(RUNS, selected="0.01")
+    grey, bold = ax.lines  # in the order of the runs
+    np.testing.assert_array_equal(grey.get_xydata(), [[1, 4.0], [2, 3.0], [3, 2.5]])
+    np.testing.assert_array_equal(bold.get_xydata(), [[1, 4.0], [2, 1.0], [3, 1.5]])
+    assert to_rgb(grey.get_color()) == to_rgb("0.7") and bold.get_linewidth() > grey.get_linewidth()
+    assert [t.get_text() for t in ax.get_legend().get_texts()] == ["0.01"]
+    assert ax.get_yscale() == "log"
+    first = viz.plot_training_runs(RUNS)  # the first run by default
+    assert first.lines[0].get_linewidth() > first.lines[1].get_linewidth()
+
+
+def test_training_runs_refuse_an_unknown_selection_and_runs_without_losses():
+    with pytest.raises(DataError, match="selected: '1' is not one of the runs"):
+        viz.plot_training_runs(RUNS, selected="1")
+    with pytest.raises(DataError, match=r"runs\['v'\]: no row has a 'loss'"):
+        viz.plot_training_runs({"v": [{"step": 1, "val_error": 1.0}]})
+    with pytest.raises(DataError, match="no run"):
+        viz.plot_training_runs({})
+
+
+def test_show_training_runs_prints_first_last_and_lowest_loss(capsys):
+    fig = viz.show_training_runs(RUNS, "0.01")
+    assert capsys.readouterr().out == (
+        "0.01: training loss 4.000 at step 1, 1.500 at step 3 (lowest 1.000, step 2)\n"
+    )
+    assert len(fig.axes[0].lines) == 2
+
+
+def test_training_runs_explorer_redraws_for_each_run(capsys):
+    player = viz.training_runs_explorer(RUNS, description="lr")
+    [slider] = player.children[0].children
+    assert slider.options == ("0.001", "0.01") and slider.description == "lr"
+    capsys.readouterr()
+    slider.value = "0.01"
+    assert _redrawn(capsys.readouterr().out).startswith("0.01: training loss 4.000 at step 1")
+
+
 def _result(curves, metric="euler", horizons=(80, 160)):
     actions = {a: {ms: float(c[ms // 40 - 1]) for ms in horizons} for a, c in curves.items()}
     return ProtocolResult(5, "srnn8", metric, horizons, actions, {}, {}, curves)
