@@ -668,7 +668,11 @@ STEP_DECAY_CASES = (
 )
 
 
-def _step_decay_reference(step: int, lr: float, decay: float, every: int) -> float:
+def step_decay(step: int, lr: float, decay: float, every: int) -> float:
+    """The learning rate at ``step`` of Sec. 4.2's schedule, ``lr * decay ** (step //
+    every)``: :func:`scrnn_lite.train.learning_rate` with the three numbers given apart.
+    The reference of notebook 05's exercise, and what the lesson uses until the
+    student's version is right."""
     from .config import TrainConfig
     from .train import learning_rate
 
@@ -701,7 +705,7 @@ def check_step_decay(fn: Callable) -> CheckResult:
                 return _report(exercise, False, f"returned a {type(got).__name__}, expected a "
                                                 f"float; compute it with Python numbers, no "
                                                 f"tensors (step {step}, {label})")  # fmt: skip
-            want = _step_decay_reference(step, lr, decay, every)
+            want = step_decay(step, lr, decay, every)
             if not math.isclose(value, want, rel_tol=1e-9, abs_tol=1e-15):
                 hint = next((h for h, wrong in STEP_DECAY_MISTAKES
                              if math.isclose(value, wrong(step, lr, decay, every), rel_tol=1e-9)),

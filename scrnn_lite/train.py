@@ -565,17 +565,16 @@ class Trainer:
             write_text(self.run_dir / "metrics.json", json.dumps(metrics, indent=1), "run folder")
         rows = [r for r in self.log_rows if "loss" in r or "val_error" in r]
         if rows:
-            import matplotlib
+            # a Figure outside pyplot: the caller's backend and figures are left alone (a
+            # notebook that trains goes on drawing inline)
+            from matplotlib.figure import Figure
 
-            matplotlib.use("Agg", force=False)
             from .viz import plot_loss_curves
 
-            ax = plot_loss_curves(rows)
+            fig = Figure(figsize=(6.0, 3.5))
+            plot_loss_curves(rows, fig.subplots())
             with atomic_output(self.run_dir / "loss.png", "run folder") as tmp:
-                ax.figure.savefig(tmp, format="png", dpi=100, bbox_inches="tight")
-            import matplotlib.pyplot as plt
-
-            plt.close(ax.figure)
+                fig.savefig(tmp, format="png", dpi=100, bbox_inches="tight")
 
     # --- the run -------------------------------------------------------------------
 

@@ -606,8 +606,9 @@ def plot_training_runs(runs: Mapping[str, Sequence[Mapping]], selected: str | No
 
     ``runs``: a label -> the run's log rows (as for :func:`plot_loss_curves`: rows with
     "step" and "loss"; others are ignored). The ``selected`` run (default: the first) is
-    drawn bold in colour and named in the legend, the others thin and grey behind it, so
-    that one run can be read against the rest. Returns the axes.
+    drawn bold in colour and named in the legend, the others thin and grey behind it, each
+    named in grey at its last point, so that one run can be read against the rest.
+    Returns the axes.
     """
     if not runs:
         raise DataError("runs: no run to plot")
@@ -615,7 +616,7 @@ def plot_training_runs(runs: Mapping[str, Sequence[Mapping]], selected: str | No
     if selected not in runs:
         raise DataError(f"selected: {selected!r} is not one of the runs {list(runs)}")
     ax = ax if ax is not None else _new_axes((6.0, 3.5))
-    positive = True
+    positive, last_step = True, 0.0
     for label, rows in runs.items():
         steps, loss = _points(rows, "loss")
         if not len(steps):
@@ -625,8 +626,12 @@ def plot_training_runs(runs: Mapping[str, Sequence[Mapping]], selected: str | No
             ax.plot(steps, loss, color="C0", lw=2.0, zorder=3, label=str(label))
         else:
             ax.plot(steps, loss, color="0.7", lw=0.8, zorder=2)
+            ax.annotate(str(label), (steps[-1], loss[-1]), xytext=(3, 0), fontsize=7,
+                        textcoords="offset points", color="0.45", va="center")  # fmt: skip
+        last_step = max(last_step, steps[-1])
     if positive:
         ax.set_yscale("log")
+    ax.set_xlim(right=last_step * 1.2)  # room for the names at the right ends
     ax.set_xlabel("step")
     ax.set_ylabel("training loss")
     ax.legend(loc="upper right", fontsize=8)

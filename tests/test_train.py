@@ -548,6 +548,25 @@ def test_training_leaves_the_global_random_state_alone(dataset, tmp_path):
     assert np.array_equal(np.random.get_state()[1], np_before)
 
 
+def test_training_leaves_the_plotting_backend_and_figures_alone(dataset, tmp_path):
+    """A notebook that trains goes on drawing inline: the loss curve of the run folder is
+    drawn without pyplot."""
+    import matplotlib
+    import matplotlib.pyplot as plt
+
+    before = matplotlib.get_backend()
+    try:
+        plt.switch_backend("svg")
+        figures = plt.get_fignums()
+        train(tiny_run("resgru", iterations=2, validation_subject=None), tmp_path,
+              progress=False, dataset=dataset)  # fmt: skip
+        assert matplotlib.get_backend() == "svg"
+        assert plt.get_fignums() == figures
+        assert (tmp_path / "loss.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    finally:
+        plt.switch_backend(before)
+
+
 def test_learning_rate_steps_down_every_lr_decay_every_steps():
     cfg = TrainConfig(learning_rate=0.5, lr_decay=0.1, lr_decay_every=10)
     assert [learning_rate(s, cfg) for s in (0, 9, 10, 19, 20)] == pytest.approx(

@@ -288,6 +288,8 @@ def test_training_runs_draw_the_selected_run_bold_and_the_others_grey():
     np.testing.assert_array_equal(bold.get_xydata(), [[1, 4.0], [2, 1.0], [3, 1.5]])
     assert to_rgb(grey.get_color()) == to_rgb("0.7") and bold.get_linewidth() > grey.get_linewidth()
     assert [t.get_text() for t in ax.get_legend().get_texts()] == ["0.01"]
+    [name] = ax.texts  # the grey run is named at its last point
+    assert name.get_text() == "0.001" and tuple(name.xy) == (3.0, 2.5)
     assert ax.get_yscale() == "log"
     first = viz.plot_training_runs(RUNS)  # the first run by default
     assert first.lines[0].get_linewidth() > first.lines[1].get_linewidth()
