@@ -15,7 +15,8 @@ the exercises' self-checks.
 
 Exercises by notebook: 01 :func:`check_rodrigues`, :func:`check_non_bone_steps`,
 :func:`check_window_starts`; 04 :func:`check_rbf_weights`, :func:`check_weighted_gram`,
-:func:`check_plane_rotation`.
+:func:`check_plane_rotation`; 05 :func:`check_clip_grad_norm`, :func:`check_update`,
+:func:`check_step_decay`.
 """
 
 from __future__ import annotations
@@ -868,9 +869,10 @@ UPDATE_MISTAKES: tuple[tuple[str, Callable], ...] = (
      "one global norm, not one per tensor", _update_clip_each),
 )  # fmt: skip
 
+# (optimizer, grad_clip, the case in a failure's message, in the message of success)
 UPDATE_CASES = (
-    ("sgd", 0.03, "SGD with momentum 0.9, grad_clip 0.03"),
-    ("adam", None, "Adam, grad_clip None (no clipping)"),
+    ("sgd", 0.03, "SGD with momentum 0.9, grad_clip 0.03", "SGD with clipping"),
+    ("adam", None, "Adam, grad_clip None (no clipping)", "Adam without clipping"),
 )
 
 
@@ -925,7 +927,7 @@ def check_update(fn: Callable) -> CheckResult:
     weights after each step must agree (to 1e-6).
     """
     exercise = "update"
-    for seed, (kind, grad_clip, label) in enumerate(UPDATE_CASES):
+    for seed, (kind, grad_clip, label, _) in enumerate(UPDATE_CASES):
         try:
             got = _weights_after_updates(fn, kind, grad_clip, seed)
         except NotImplementedError:
@@ -940,5 +942,6 @@ def check_update(fn: Callable) -> CheckResult:
         hint = _update_hint(got, kind, grad_clip, seed)
         text = f"{problem} ({label})"
         return _report(exercise, False, text + (f". Hint: {hint}" if hint else ""))
-    return _report(exercise, True, f"the same weights as train_step after {UPDATE_STEPS} steps, "
-                                   f"in all {len(UPDATE_CASES)} cases")  # fmt: skip
+    cases = " and of ".join(short for *_, short in UPDATE_CASES)
+    return _report(exercise, True, f"the same weights as train_step after {UPDATE_STEPS} steps "
+                                   f"of {cases}")  # fmt: skip

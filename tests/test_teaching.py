@@ -350,6 +350,16 @@ def test_check_step_decay(capsys):
     assert "Hint" not in off.message
 
 
+def test_step_decay_is_the_trainers_learning_rate():
+    from scrnn_lite.config import TrainConfig
+    from scrnn_lite.train import learning_rate
+
+    paper = TrainConfig()
+    for step in (0, 9999, 10000, 99999):
+        assert teaching.step_decay(step, 5e-4, 0.95, 10000) == learning_rate(step, paper)
+    assert teaching.step_decay(25000, 5e-4, 0.95, 10000) == pytest.approx(5e-4 * 0.95**2)
+
+
 def right_clip(grads, max_norm):
     norm = torch.sqrt(sum((g**2).sum() for g in grads))
     return [g * min(1.0, max_norm / norm.item()) for g in grads]
@@ -422,7 +432,8 @@ def update_always_clip(model, loss, optimizer, grad_clip):
 def test_check_update(capsys):
     right = teaching.check_update(right_update)
     assert right.message == (
-        "\u2713 update: the same weights as train_step after 3 steps, in all 2 cases"
+        "\u2713 update: the same weights as train_step after 3 steps of SGD with clipping "
+        "and of Adam without clipping"
     )
     no_zero = teaching.check_update(teaching._update_no_zero_grad)
     assert no_zero.message.startswith(
