@@ -631,10 +631,10 @@ def plot_training_runs(runs: Mapping[str, Sequence[Mapping]], selected: str | No
         last_step = max(last_step, steps[-1])
     if positive:
         ax.set_yscale("log")
-    ax.set_xlim(right=last_step * 1.2)  # room for the names at the right ends
+    ax.set_xlim(right=last_step * 1.4)  # room for the names at the right ends
     ax.set_xlabel("step")
     ax.set_ylabel("training loss")
-    ax.legend(loc="upper right", fontsize=8)
+    ax.legend(loc="upper left", fontsize=8)
     return ax
 
 
