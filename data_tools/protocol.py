@@ -47,6 +47,14 @@ def horizon_index(ms: int) -> int:
     return ms // FRAME_MS - 1
 
 
+def at_horizons(curve: np.ndarray, horizons_ms: Iterable[int]) -> dict[int, float]:
+    """The values of a per-frame error curve [F] at the horizons: ``{ms: curve[ms / 40 - 1]}``.
+
+    One frame per horizon, not a mean over the frames up to it (reading notes, "Error,
+    averaging, horizons")."""
+    return {ms: float(curve[horizon_index(ms)]) for ms in horizons_ms}
+
+
 def frames_for(horizons_ms: Iterable[int]) -> int:
     """Number of future frames a predictor must produce to reach every horizon."""
     return max(horizon_index(ms) for ms in horizons_ms) + 1
@@ -294,7 +302,7 @@ def score(
             curve = METRICS[m](predicted, aw.future).mean(0)  # [n]
             r = results[m]
             r.curves[action] = curve
-            r.actions[action] = {ms: float(curve[horizon_index(ms)]) for ms in horizons_ms}
+            r.actions[action] = at_horizons(curve, horizons_ms)
             r.starts[action] = list(aw.starts)
     return results
 

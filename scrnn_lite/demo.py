@@ -62,19 +62,32 @@ def save_figure(fig, path: Path, **kwargs) -> None:
         fig.savefig(tmp, format="png", dpi=100, **kwargs)
 
 
-def verdict(euler: dict) -> str:
+# how a verdict names each metric: (what, unit, decimals)
+_VERDICT_METRICS = {"euler": ("Euler error", "rad", 3), "mpjpe_mm": ("MPJPE", "mm", 1)}
+
+
+def verdict(results: dict) -> str:
     """Who wins at each horizon on the average over every action: SC-RNN against each
-    baseline, in one line per baseline, with the margins."""
-    sc = euler["SC-RNN"].average
-    n_actions = len(euler["SC-RNN"].actions)
-    lines = [f"SC-RNN against the baselines, mean Euler error over the {n_actions} actions "
-             f"(rad, lower is better; subject {TEST_SUBJECT}, 8 windows each):"]  # fmt: skip
-    for name, result in euler.items():
+    baseline, in one line per baseline, with the margins.
+
+    ``results``: row name -> :class:`~data_tools.protocol.ProtocolResult` of one metric,
+    all on the same windows, one of them named "SC-RNN". The first line names the
+    metric, the subject and the number of windows the results hold."""
+    first = results["SC-RNN"]
+    sc = first.average
+    n_actions = len(first.actions)
+    what, unit, digits = _VERDICT_METRICS[first.metric]
+    n_windows = protocol.WINDOW_SETS[first.windows]
+    lines = [
+        f"SC-RNN against the baselines, mean {what} over the {n_actions} actions ({unit}, "
+        f"lower is better; subject {first.subject}, {n_windows} windows each):"
+    ]
+    for name, result in results.items():
         if name == "SC-RNN":
             continue
         other = result.average
         wins = [ms for ms in sc if sc[ms] < other[ms]]
-        cells = ", ".join(f"{ms} ms {sc[ms]:.3f} vs {other[ms]:.3f}" for ms in sc)
+        cells = ", ".join(f"{ms} ms {sc[ms]:.{digits}f} vs {other[ms]:.{digits}f}" for ms in sc)
         summary = ("better at every horizon" if len(wins) == len(sc) else
                    "worse at every horizon" if not wins else
                    f"better at {', '.join(map(str, wins))} ms only")  # fmt: skip

@@ -30,17 +30,36 @@ def test_the_verdict_summarises_every_horizon_against_each_baseline():
 
     from scrnn_lite.demo import verdict
 
-    def result(*errors):
+    def result(*errors, subject=5, windows="srnn8", metric="euler"):
         return SimpleNamespace(average=dict(zip((80, 160, 320, 400), errors)),
-                               actions={"walking": {}, "eating": {}})  # fmt: skip
+                               actions={"walking": {}, "eating": {}}, subject=subject,
+                               windows=windows, metric=metric)  # fmt: skip
 
     text = verdict({"zero-velocity": result(0.2, 0.4, 0.6, 0.8),
                     "SC-RNN": result(0.1, 0.3, 0.7, 0.9),
                     "Res-GRU": result(0.3, 0.5, 0.8, 1.0)})  # fmt: skip
     lines = text.splitlines()
-    assert "over the 2 actions" in lines[0]
+    assert lines[0] == ("SC-RNN against the baselines, mean Euler error over the 2 actions "
+                        "(rad, lower is better; subject 5, 8 windows each):")  # fmt: skip
     assert lines[1] == (
         "- against zero-velocity: better at 80, 160 ms only (80 ms 0.100 vs "
         "0.200, 160 ms 0.300 vs 0.400, 320 ms 0.700 vs 0.600, 400 ms 0.900 vs 0.800)"
     )
     assert lines[2].startswith("- against Res-GRU: better at every horizon")
+
+
+def test_the_verdict_names_the_metric_subject_and_windows_of_its_results():
+    from types import SimpleNamespace
+
+    from scrnn_lite.demo import verdict
+
+    def result(*errors):
+        return SimpleNamespace(average=dict(zip((80, 1000), errors)), actions={"walking": {}},
+                               subject=11, windows="srnn256", metric="mpjpe_mm")  # fmt: skip
+
+    lines = verdict({"SC-RNN": result(20.04, 90.0), "Res-GRU": result(25.0, 80.0)}).splitlines()
+    assert lines == [
+        "SC-RNN against the baselines, mean MPJPE over the 1 actions (mm, lower is better; "
+        "subject 11, 256 windows each):",
+        "- against Res-GRU: better at 80 ms only (80 ms 20.0 vs 25.0, 1000 ms 90.0 vs 80.0)",
+    ]

@@ -20,6 +20,7 @@ from data_tools.protocol import (
     N_OBSERVED,
     SEED,
     ProtocolResult,
+    at_horizons,
     euler_errors,
     frames_for,
     horizon_index,
@@ -46,6 +47,14 @@ def test_horizon_index_table():
     assert frames_for(HORIZONS_MS) == 25
     assert frames_for((80, 160, 320, 400)) == 10
     assert horizon_index(40) == 0
+
+
+def test_at_horizons_takes_one_frame_per_horizon_not_a_running_mean():
+    curve = np.arange(25, dtype=np.float64) ** 2  # frame i has error i^2
+    assert at_horizons(curve, (40, 80, 400, 1000)) == {40: 0.0, 80: 1.0, 400: 81.0, 1000: 576.0}
+    assert all(type(v) is float for v in at_horizons(curve, HORIZONS_MS).values())
+    with pytest.raises(DataError, match="horizon 100 ms"):
+        at_horizons(curve, (100,))
 
 
 @pytest.mark.parametrize("ms", [0, 20, 100, 1001, -40])
