@@ -15,8 +15,10 @@ right-handed, so the figure is not mirrored (left limbs stay on the body's left)
 
 from __future__ import annotations
 
+import hashlib
 import math
 import os
+import re
 import tempfile
 from collections.abc import Mapping, Sequence
 
@@ -303,6 +305,7 @@ def animate_prediction(
     radius: float = RADIUS_MM,
     panel_size: float = 3.0,
     dpi: int = 72,
+    html_id: str | None = None,
 ):
     """The paper's Fig. 5 as a clip: observed motion, then ground truth beside predictions.
 
@@ -327,6 +330,11 @@ def animate_prediction(
     controls); by default taken from the suffix of ``path``, "html" without one. With
     ``path`` the file is written and its path returned; without, the HTML string (for
     ``IPython.display.HTML``) or the GIF bytes (for ``IPython.display.Image``).
+
+    The page's elements are named after ``html_id`` (letters, digits, ``_``); by default
+    after a hash of the clip, so the same clip gives the same bytes every time (a
+    notebook's stored output does not change when it is run again). Two clips shown on
+    one page need different ids: the same clip twice would share its controls.
     """
     from matplotlib.animation import HTMLWriter, PillowWriter
 
@@ -345,6 +353,8 @@ def animate_prediction(
                 "they are drawn side by side frame by frame"
             )
     fmt = animation_format(path, fmt)
+    if html_id is not None and not re.fullmatch(r"\w+", html_id, re.ASCII):
+        raise DataError(f"html_id: expected letters, digits and _, got {html_id!r}")
     n_obs = len(obs)
     picked = _timeline(n_obs + len(truth), every, max_frames)
     step = int(picked[1] - picked[0]) if len(picked) > 1 else every
@@ -409,6 +419,8 @@ def animate_prediction(
                 for t in picked:
                     show(int(t))
                     writer.grab_frame()
+            if fmt == "html":
+                _stable_html_ids(out, html_id)
             if path is not None:
                 return out
             if fmt == "gif":
@@ -419,6 +431,105 @@ def animate_prediction(
     finally:
         # The clip is the output; a still of its last frame in the notebook is noise.
         plt.close(fig)
+
+
+STRIP_HORIZONS_MS = (80, 160, 320, 400, 560, 1000)
+
+
+def _named_predictions(predicted, n_frames: int) -> dict[str, np.ndarray]:
+    """``predicted`` as name -> [T', 99], each of ``n_frames`` frames."""
+    if not isinstance(predicted, Mapping):
+        predicted = {"prediction": predicted}
+    if not predicted:
+        raise DataError("predicted: the dict of models is empty")
+    models = {str(k): _frames(v, f"predicted[{k!r}]", 2) for k, v in predicted.items()}
+    for name, pred in models.items():
+        if len(pred) != n_frames:
+            raise DataError(
+                f"predicted {name!r}: {len(pred)} frames, ground_truth has {n_frames}; "
+                "they are compared frame by frame"
+            )
+    return models
+
+
+def show_prediction_strip(
+    ground_truth,
+    predicted,
+    horizons_ms: Sequence[int] = STRIP_HORIZONS_MS,
+    *,
+    panel_size: float = 1.5,
+    radius: float = RADIUS_MM,
+):
+    """The paper's Fig. 5 as still frames: the true future and each model's prediction at
+    a few horizons, with the MPJPE of each printed.
+
+    ``ground_truth`` [T', 99] and ``predicted`` [T', 99] (or a dict name -> [T', 99])
+    are raw expmap frames of one window's future; frame i is ``40 (i + 1)`` ms after
+    the last observed frame. How to read it: one column per horizon, the first row the
+    ground truth (blue), then one row per model (red) with the ground truth faint
+    behind it, so the gap between the two is the error. Printed: the MPJPE (mm,
+    :func:`data_tools.kinematics.mpjpe`, hips at the origin) of each model at each
+    horizon, whole mm. Returns the Figure; ``fig.axes`` are row by row.
+    """
+    from data_tools.kinematics import mpjpe
+    from data_tools.protocol import horizon_index
+
+    truth = _frames(ground_truth, "ground_truth", 2)
+    models = _named_predictions(predicted, len(truth))
+    horizons = [int(ms) for ms in horizons_ms]
+    frames = [horizon_index(ms) for ms in horizons]
+    if not frames or max(frames) >= len(truth):
+        raise DataError(
+            f"horizons_ms: expected horizons from 40 to {FRAME_MS * len(truth)} ms "
+            f"(the {len(truth)} future frames given), got {horizons}"
+        )
+    truth_xyz = _plot_xyz(forward_kinematics(truth[frames]))  # [H, 32, 3]
+    rows = [("ground truth", None)] + [(n, _plot_xyz(forward_kinematics(p[frames])))
+                                       for n, p in models.items()]  # fmt: skip
+    plt = _plt()
+    fig = plt.figure(figsize=(panel_size * len(frames) + 0.9, panel_size * len(rows) + 0.3))
+    fig.subplots_adjust(left=0.9 / fig.get_figwidth(), right=1.0, bottom=0.0,
+                        top=1.0 - 0.3 / fig.get_figheight(), wspace=0.0, hspace=0.0)  # fmt: skip
+    for r, (name, xyz) in enumerate(rows):
+        for c, ms in enumerate(horizons):
+            ax = fig.add_subplot(len(rows), len(frames), r * len(frames) + c + 1, projection="3d")
+            _setup_3d(ax, radius, axis_labels=False)
+            if xyz is None:
+                _draw_bones(ax, truth_xyz[c], OBSERVED_COLOR, lw=1.5)
+            else:
+                # a still can carry a stronger ghost than a moving clip
+                _draw_bones(ax, truth_xyz[c], OBSERVED_COLOR, alpha=0.45, lw=1.2)
+                _draw_bones(ax, xyz[c], PREDICTED_COLOR, lw=1.5)
+            if r == 0:
+                ax.set_title(f"{ms} ms", fontsize=8)
+        y = 1.0 - (0.3 + panel_size * (r + 0.5)) / fig.get_figheight()
+        fig.text(0.02, y, name, ha="left", va="center", fontsize=8)
+    width = max(len(n) for n in models)
+    print("MPJPE (mm) of this window at " + ", ".join(f"{ms}" for ms in horizons) + " ms:")
+    for name, pred in models.items():
+        errors = mpjpe(forward_kinematics(pred[frames]), forward_kinematics(truth[frames]))
+        print(f"  {name:<{width}} " + " ".join(f"{e:5.0f}" for e in errors))
+    return fig
+
+
+# matplotlib's HTMLWriter names the page's elements _anim_img<id>, anim<id>, ... after a
+# random uuid4 hex
+_HTML_ID = re.compile(r"_anim_img([0-9a-f]{32})")
+
+
+def _stable_html_ids(path: str, html_id: str | None) -> None:
+    """Rename the random element id of the HTML clip at ``path``: ``html_id``, else the
+    first 32 hex digits of the SHA-1 of the page without it."""
+    with open(path, encoding="utf-8") as f:
+        text = f.read()
+    found = _HTML_ID.search(text)
+    if found is None:  # pragma: no cover - another matplotlib's page layout
+        return
+    random_id = found.group(1)
+    without = text.replace(random_id, "")
+    new_id = html_id or hashlib.sha1(without.encode()).hexdigest()[:32]
+    with open(path, "w", encoding="utf-8") as f:
+        f.write(text.replace(random_id, new_id))
 
 
 # --- attention and gate heatmaps -----------------------------------------------------
@@ -646,6 +757,66 @@ def plot_error_curves(results: Mapping, ax=None, horizons_ms=None):
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     return ax
+
+
+MEAN_OVER_ACTIONS = "mean over actions"
+_METRIC_UNITS = {"euler": ("Euler-angle error (rad)", 3), "mpjpe_mm": ("MPJPE (mm)", 1)}
+
+
+def _one_action(result, action: str):
+    """``result`` (a ProtocolResult) restricted to ``action``, or a DataError naming them."""
+    from dataclasses import replace
+
+    if action not in result.actions:
+        raise DataError(f"action {action!r}: not scored; scored: {list(result.actions)}")
+    curves = {action: result.curves[action]} if action in result.curves else {}
+    return replace(result, actions={action: result.actions[action]}, curves=curves)
+
+
+def show_error_curves(
+    results: Mapping,
+    action: str | None = None,
+    metric: str = "euler",
+    *,
+    trained_ms: int | None = None,
+):
+    """Error against prediction time for one action (or the mean over actions), one line
+    per model, and the values at the horizons printed.
+
+    ``results``: row name -> what :func:`scrnn_lite.evaluate.evaluate` returns (metric ->
+    :class:`data_tools.protocol.ProtocolResult`), all on the same windows. ``action``
+    None (or "mean over actions") draws the plain mean over the scored actions, the
+    average row of the tables. ``trained_ms`` draws a dashed line at the horizon the
+    models were trained to reach: to its right they roll out further than in training.
+    Printed: one line per model, its values at the result's horizons (3 decimals in rad,
+    1 in mm). It is what :func:`error_curve_explorer` shows for each choice. Returns the
+    Figure.
+    """
+    if not results:
+        raise DataError("results: no model to show")
+    for name, by_metric in results.items():
+        if metric not in by_metric:
+            raise DataError(f"results[{name!r}]: no metric {metric!r}; has {list(by_metric)}")
+    chosen = {name: by_metric[metric] for name, by_metric in results.items()}
+    mean = action in (None, MEAN_OVER_ACTIONS)
+    if not mean:
+        chosen = {name: _one_action(r, action) for name, r in chosen.items()}
+    fig = _figure((6.0, 3.6))
+    ax = plot_error_curves(chosen, ax=fig.add_subplot())
+    first = next(iter(chosen.values()))
+    where = f"mean over {len(first.actions)} actions" if mean else action
+    ax.set_title(f"{where}: error vs time")
+    if trained_ms is not None:
+        ax.axvline(trained_ms, color="0.5", ls="--", lw=1.0)
+        ax.text(trained_ms, 0.02, " trained up to here", transform=ax.get_xaxis_transform(),
+                fontsize=7, color="0.4")  # fmt: skip
+    label, digits = _METRIC_UNITS.get(metric, (metric, 3))
+    print(f"{where}, {label} at " + ", ".join(map(str, first.horizons_ms)) + " ms:")
+    width = max(len(n) for n in chosen)
+    for name, r in chosen.items():
+        avg = r.average
+        print(f"  {name:<{width}} " + " ".join(f"{avg[ms]:.{digits}f}" for ms in r.horizons_ms))
+    return fig
 
 
 # --- lesson pictures: joint orders, matrices, protocol windows -----------------------
@@ -910,3 +1081,24 @@ def rbf_explorer(frames):
         show_rbf(x, tau, step)
 
     return _interactive(render, {"tau": tau, "step": step})
+
+
+def error_curve_explorer(results: Mapping, *, trained_ms: int | None = None):
+    """Two dropdowns, the action (or the mean over actions) and the metric, over
+    :func:`show_error_curves` of ``results`` (row name -> metric -> ProtocolResult).
+    Needs a running notebook kernel to move; returns the widget."""
+    import ipywidgets as widgets
+
+    if not results:
+        raise DataError("results: no model to show")
+    first = next(iter(results.values()))
+    metric_names = {"euler": "Euler angles", "mpjpe_mm": "MPJPE"}
+    metrics = [(metric_names.get(m, m), m) for m in first]
+    actions = [MEAN_OVER_ACTIONS, *next(iter(first.values())).actions]
+    action = widgets.Dropdown(options=actions, value=MEAN_OVER_ACTIONS, description="action")
+    metric = widgets.Dropdown(options=metrics, value=metrics[0][1], description="metric")
+
+    def render(action: str, metric: str) -> None:
+        show_error_curves(results, action, metric, trained_ms=trained_ms)
+
+    return _interactive(render, {"action": action, "metric": metric})

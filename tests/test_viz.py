@@ -184,6 +184,22 @@ def test_animate_prediction_html_file_and_string(tmp_path):
     assert plt.get_fignums() == []  # the clip's figure is closed, no stray still
 
 
+def test_animate_prediction_html_is_the_same_bytes_for_the_same_clip():
+    import re
+
+    obs, truth, pred = _frames(2, seed=5), _frames(1, seed=6), _frames(1, seed=7)
+    first = viz.animate_prediction(obs, truth, pred, fmt="html", **TINY)
+    assert first == viz.animate_prediction(obs, truth, pred, fmt="html", **TINY)
+    other = viz.animate_prediction(obs, truth, _frames(1, seed=8), fmt="html", **TINY)
+    ids = {html: set(re.findall(r'id="_anim_img(\w+)"', html)) for html in (first, other)}
+    assert all(len(found) == 1 for found in ids.values()) and ids[first] != ids[other]
+    named = viz.animate_prediction(obs, truth, pred, fmt="html", html_id="walk_1", **TINY)
+    assert 'id="_anim_imgwalk_1"' in named and "animwalk_1 = new Animation(" in named
+    assert named.replace("walk_1", "X") == first.replace(ids[first].pop(), "X")
+    with pytest.raises(DataError, match="html_id: expected letters, digits and _"):
+        viz.animate_prediction(obs, truth, pred, fmt="html", html_id="a-b")
+
+
 def test_animate_prediction_checks_its_inputs():
     obs, truth = _frames(3, seed=2), _frames(2, seed=3)
     with pytest.raises(DataError, match="'bad'.*3 frames.*has 2"):
@@ -192,6 +208,43 @@ def test_animate_prediction_checks_its_inputs():
         viz.animate_prediction(obs[:, :98], truth, truth, fmt="html")
     with pytest.raises(DataError, match="fmt"):
         viz.animate_prediction(obs, truth, truth, fmt="mp4")
+
+
+def _colors(ax):
+    return [to_rgb(line.get_color()) for line in _line3d(ax)]
+
+
+def test_prediction_strip_draws_truth_then_each_model_and_prints_their_mpjpe(capsys):
+    from data_tools.kinematics import mpjpe
+
+    truth = _frames(10, seed=20)
+    models = {"zero-velocity": np.repeat(truth[:1], 10, 0), "model": _frames(10, seed=21)}
+    fig = viz.show_prediction_strip(truth, models, horizons_ms=(80, 400))
+    assert len(fig.axes) == 3 * 2  # rows: truth and the two models; a column per horizon
+    truth_panel, zv_panel = fig.axes[1], fig.axes[2]  # truth at 400 ms, zero-velocity at 80
+    assert len(_line3d(truth_panel)) == 31 and len(_line3d(zv_panel)) == 62  # ghost + model
+    blue, red = viz._bone_colors(viz.OBSERVED_COLOR), viz._bone_colors(viz.PREDICTED_COLOR)
+    assert _colors(truth_panel) == blue
+    assert _colors(zv_panel) == blue + red  # the ghost of the truth, then the model
+    ghost = _line3d(zv_panel)[0]
+    assert ghost.get_alpha() < 1.0 and _line3d(zv_panel)[31].get_alpha() in (None, 1.0)
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0] == "MPJPE (mm) of this window at 80, 400 ms:"
+    for line, pred in zip(lines[1:], models.values()):
+        errors = mpjpe(forward_kinematics(pred[[1, 9]]), forward_kinematics(truth[[1, 9]]))
+        assert line.split()[-2:] == [f"{e:.0f}" for e in errors]
+    assert lines[1].startswith("  zero-velocity ") and lines[2].startswith("  model ")
+    assert [t.get_text() for t in fig.texts] == ["ground truth", "zero-velocity", "model"]
+
+
+def test_prediction_strip_checks_its_inputs():
+    truth = _frames(10, seed=20)
+    with pytest.raises(DataError, match="horizons from 40 to 400 ms.*got \\[80, 440\\]"):
+        viz.show_prediction_strip(truth, truth, horizons_ms=(80, 440))
+    with pytest.raises(DataError, match="'m': 9 frames, ground_truth has 10"):
+        viz.show_prediction_strip(truth, {"m": truth[:9]})
+    with pytest.raises(DataError, match="empty"):
+        viz.show_prediction_strip(truth, {})
 
 
 # --- heatmaps ------------------------------------------------------------------------
@@ -312,6 +365,60 @@ def test_error_curves_refuse_mixed_metrics():
     b = _result({"walking": np.ones(4)}, metric="mpjpe_mm")
     with pytest.raises(DataError, match="mixed metrics"):
         viz.plot_error_curves({"a": a, "b": b})
+
+
+def _evaluated(scale: float):
+    """What evaluate returns for a model whose errors are ``scale`` times a fixed curve."""
+    walking, eating = np.arange(1.0, 5.0), np.arange(3.0, 7.0)
+    return {
+        "euler": _result({"walking": scale * walking, "eating": scale * eating}),
+        "mpjpe_mm": _result({"walking": 100 * scale * walking, "eating": 100 * scale * eating},
+                            metric="mpjpe_mm"),
+    }  # fmt: skip
+
+
+def test_show_error_curves_draws_and_prints_the_mean_or_one_action(capsys):
+    results = {"zero-velocity": _evaluated(1.0), "model": _evaluated(0.5)}
+    fig = viz.show_error_curves(results, trained_ms=120)
+    ax = fig.axes[0]
+    np.testing.assert_array_equal(ax.lines[0].get_ydata(), [2.0, 3.0, 4.0, 5.0])
+    assert ax.get_title() == "mean over 2 actions: error vs time"
+    assert ax.lines[-1].get_xdata()[0] == 120  # the dashed line of the trained horizon
+    assert capsys.readouterr().out.splitlines() == [
+        "mean over 2 actions, Euler-angle error (rad) at 80, 160 ms:",
+        "  zero-velocity 3.000 5.000",
+        "  model         1.500 2.500",
+    ]
+    fig = viz.show_error_curves(results, "eating", "mpjpe_mm")
+    np.testing.assert_array_equal(fig.axes[0].lines[1].get_ydata(), [150.0, 200.0, 250.0, 300.0])
+    assert len(fig.axes[0].lines) == 2 and fig.axes[0].get_title() == "eating: error vs time"
+    assert capsys.readouterr().out.splitlines() == [
+        "eating, MPJPE (mm) at 80, 160 ms:",
+        "  zero-velocity 400.0 600.0",
+        "  model         200.0 300.0",
+    ]
+
+
+def test_show_error_curves_names_what_is_missing():
+    results = {"m": _evaluated(1.0)}
+    with pytest.raises(DataError, match=r"action 'sitting': not scored; scored: \['walking', "):
+        viz.show_error_curves(results, "sitting")
+    with pytest.raises(DataError, match=r"results\['m'\]: no metric 'mpjpe'"):
+        viz.show_error_curves(results, metric="mpjpe")
+    with pytest.raises(DataError, match="no model"):
+        viz.show_error_curves({})
+
+
+def test_error_curve_explorer_redraws_for_each_action_and_metric(capsys):
+    explorer = viz.error_curve_explorer({"m": _evaluated(1.0)})
+    action, metric = explorer.children[0].children
+    assert action.options == ("mean over actions", "walking", "eating")
+    assert metric.options == (("Euler angles", "euler"), ("MPJPE", "mpjpe_mm"))
+    capsys.readouterr()
+    action.value = "walking"
+    assert _redrawn(capsys.readouterr().out).startswith("walking, Euler-angle error (rad) at")
+    metric.value = "mpjpe_mm"
+    assert _redrawn(capsys.readouterr().out).startswith("walking, MPJPE (mm) at 80, 160 ms:")
 
 
 # --- lesson pictures -----------------------------------------------------------------
