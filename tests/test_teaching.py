@@ -316,3 +316,152 @@ def test_worked_example_gives_the_reading_notes_numbers():
     assert loss.item() == pytest.approx(
         (1 + 2 * math.exp(-2) + math.exp(-4) + 2 * math.exp(-6)) / 50
     )
+
+
+# --- notebook 06: the protocol's exercises ---------------------------------------------------
+
+
+def scratch_euler_error(predicted, future):
+    """The protocol's Euler error of one window, written out as a student would."""
+
+    def euler(frames):
+        e = rotations.expmap_to_euler(frames[:, 3:].reshape(len(frames), 32, 3))
+        e = e.reshape(len(frames), 96)
+        e[:, :3] = 0.0  # the root's triple, values 3-5
+        return e
+
+    pred, truth = euler(predicted), euler(future)
+    keep = truth.std(0) > 1e-4  # over all 100 ground-truth frames
+    return np.sqrt((((pred - truth[: len(pred)]) * keep) ** 2).sum(-1))
+
+
+def test_euler_error_is_one_window_of_the_protocol():
+    observed, future = teaching._protocol_window(1)
+    pred = np.repeat(observed[-1:], 10, 0)
+    np.testing.assert_array_equal(
+        teaching.euler_error(pred, future), protocol.euler_errors(pred[None], future[None])[0]
+    )
+    np.testing.assert_allclose(
+        scratch_euler_error(pred, future), teaching.euler_error(pred, future), atol=1e-12
+    )
+
+
+def test_check_euler_error(capsys):
+    assert teaching.check_euler_error(teaching.euler_error)
+    assert teaching.check_euler_error(scratch_euler_error)
+    assert capsys.readouterr().out.startswith("\u2713 euler_error: right on all 4 seeded inputs")
+
+    def message(**mistake):
+        return teaching.check_euler_error(
+            lambda p, f: teaching._euler_mistake(p, f, **mistake)
+        ).message
+
+    on_prediction = message(keep_from="prediction")
+    assert "(zero-velocity: 10 copies of the last observed frame)" in on_prediction
+    assert "expected" in on_prediction and "never in the prediction" in on_prediction
+    over_f = message(span=10)
+    assert "(a joint still for 60 future frames, then moving; 10 frames)" in over_f
+    assert "all 100 ground-truth frames" in over_f
+    assert "values 0-5 (the root's displacement and rotation)" in message(root=False)
+    assert "not a mean of absolute values" in message(norm="mean_abs")
+    assert "not a mean of absolute values" in message(norm="mean_abs_99")
+    assert "not the root of their mean" in message(norm="rms")
+    assert "compare Euler angles, not the exponential maps" in message(euler=False)
+    as_tensor = teaching.check_euler_error(lambda p, f: torch.as_tensor(teaching.euler_error(p, f)))
+    assert "returned a torch.Tensor, expected a numpy array of shape (10,)" in as_tensor.message
+    single = teaching.check_euler_error(lambda p, f: teaching.euler_error(p, f).astype("float32"))
+    assert "returned dtype float32, expected float64" in single.message
+    whole = teaching.check_euler_error(lambda p, f: teaching.euler_error(f, f))
+    assert "returned shape (100,), expected (10,)" in whole.message
+    nothing = teaching.check_euler_error(lambda p, f: None)
+    assert "returned a NoneType, expected a numpy array of shape (10,)" in nothing.message
+
+
+def test_check_mpjpe_error(capsys):
+    from data_tools.kinematics import forward_kinematics
+
+    assert teaching.check_mpjpe_error(teaching.mpjpe_error)
+    scratch = teaching.check_mpjpe_error(
+        lambda p, t: np.linalg.norm(forward_kinematics(p) - forward_kinematics(t), axis=-1).mean(-1)
+    )
+    assert scratch and scratch.message.endswith("right on all 3 seeded inputs")
+
+    def message(**mistake):
+        return teaching.check_mpjpe_error(
+            lambda p, t: teaching._mpjpe_mistake(p, t, **mistake)
+        ).message
+
+    assert "not their squares" in message(reduce="mean_sq")
+    assert "root of the mean squared distance" in message(reduce="rms")
+    assert "not the sum" in message(reduce="sum")
+    assert "not the mean of |dx|, |dy|, |dz|" in message(reduce="mean_abs")
+    unpinned = message(root_at_origin=False)
+    assert "(zero-velocity: 10 copies of the last observed frame)" in unpinned
+    assert "the protocol pins the root" in unpinned
+    rounded = teaching.check_mpjpe_error(lambda p, t: np.round(teaching.mpjpe_error(p, t)))
+    assert "off by" in rounded.message and "Hint" not in rounded.message
+
+
+def test_horizon_scores_reads_single_frames_and_averages_over_actions():
+    errors = {"walking": np.array([[0.0, 1.0, 2.0, 3.0], [2.0, 3.0, 4.0, 5.0]]),
+              "eating": np.array([[10.0, 20.0, 30.0, 40.0]])}  # fmt: skip
+    table = teaching.horizon_scores(errors, (40, 80, 160))
+    # walking: window means 1, 2, 3, 4 at frames 0..3; eating: 10, 20, 30, 40
+    np.testing.assert_array_equal(table, [[1.0, 2.0, 4.0], [10.0, 20.0, 40.0], [5.5, 11.0, 22.0]])
+    assert table.dtype == np.float64
+
+
+def test_check_horizon_scores(capsys):
+    assert teaching.check_horizon_scores(teaching.horizon_scores)
+    assert capsys.readouterr().out == "\u2713 horizon_scores: right on all 3 seeded inputs\n"
+
+    def message(**mistake):
+        return teaching.check_horizon_scores(
+            lambda e, h: teaching._scores_mistake(e, h, **mistake)
+        ).message
+
+    assert "not the mean of the frames up to it" in message(frame="running")
+    assert "80 ms is frame 1" in message(offset=0)
+    pooled = message(pooled=True)
+    assert "(3 actions of 8, 4 and 2 windows" in pooled  # equal windows hide it
+    assert "each action counting once" in pooled
+    assert "mean over all its windows" in message(first_window=True)
+    no_average = teaching.check_horizon_scores(lambda e, h: teaching.horizon_scores(e, h)[:-1])
+    assert "returned shape (2, 4), expected (3, 4)" in no_average.message
+    as_list = teaching.check_horizon_scores(lambda e, h: teaching.horizon_scores(e, h).tolist())
+    assert as_list  # a list of rows of numbers is an array
+
+
+def test_lesson_checkpoints_are_the_synthetic_ones_for_the_synthetic_lesson(monkeypatch, capsys):
+    monkeypatch.delenv(teaching.DATA_ENV, raising=False)
+    from scrnn_lite import pretrained
+
+    entries = [
+        {"name": "scrnn-synthetic", "model": "SC-RNN", "data": "synthetic motion"},
+        {"name": "scrnn-synthetic-long", "model": "SC-RNN", "data": "synthetic motion"},
+        {"name": "resgru-synthetic", "model": "Res-GRU", "data": "synthetic motion"},
+        {"name": "scrnn-h36m", "model": "SC-RNN", "data": "Human3.6M S1, S6, S7, S8, S9"},
+    ]
+    monkeypatch.setattr(pretrained, "list_pretrained", lambda: entries)
+    synthetic = teaching.LessonData(None, False, (1,), 5, "srnn8", 125)
+    real = teaching.LessonData(None, True, (1,), 5, "srnn8", 250)
+    assert teaching.lesson_checkpoints(synthetic) == ["scrnn-synthetic", "resgru-synthetic"]
+    assert capsys.readouterr().out == (
+        "shipped checkpoints trained on synthetic motion: "
+        "scrnn-synthetic (SC-RNN), resgru-synthetic (Res-GRU)\n"
+    )
+    assert teaching.lesson_checkpoints(real) == ["scrnn-h36m"]
+    assert capsys.readouterr().out.endswith("on Human3.6M: scrnn-h36m (SC-RNN)\n")
+    monkeypatch.setattr(pretrained, "list_pretrained", lambda: entries[:3])
+    assert teaching.lesson_checkpoints(real) == ["scrnn-synthetic", "resgru-synthetic"]
+    out = capsys.readouterr().out
+    assert out.startswith("no shipped checkpoint was trained on Human3.6M: the synthetic ones")
+
+
+def test_lesson_checkpoints_of_the_shipped_index(capsys):
+    from scrnn_lite.pretrained import list_pretrained
+
+    synthetic = teaching.LessonData(None, False, (1,), 5, "srnn8", 125)
+    names = teaching.lesson_checkpoints(synthetic)
+    assert names and set(names) <= {e["name"] for e in list_pretrained()}
+    assert {"scrnn-synthetic", "resgru-synthetic"} <= set(names)
