@@ -15,8 +15,7 @@ the exercises' self-checks.
 
 Exercises by notebook: 01 :func:`check_rodrigues`, :func:`check_non_bone_steps`,
 :func:`check_window_starts`; 04 :func:`check_rbf_weights`, :func:`check_weighted_gram`,
-:func:`check_plane_rotation`; 06 :func:`check_euler_error`, :func:`check_mpjpe_error`,
-:func:`check_horizon_scores`.
+:func:`check_plane_rotation`.
 """
 
 from __future__ import annotations
@@ -405,32 +404,6 @@ def proper_rotation(got: torch.Tensor, tol: float = 1e-9) -> str | None:
     return None
 
 
-def numpy_problem(got: Any, expected: np.ndarray) -> str | None:
-    """What is wrong with ``got`` as a numpy answer of ``expected``'s shape, float64, or
-    None. A list of numbers counts as an array; a torch tensor does not."""
-    shape = tuple(expected.shape)
-    if isinstance(got, torch.Tensor):
-        return (f"returned a torch.Tensor, expected a numpy array of shape {shape} "
-                "(the protocol works in numpy)")  # fmt: skip
-    if not isinstance(got, np.ndarray | list | tuple):
-        return f"returned a {type(got).__name__}, expected a numpy array of shape {shape}"
-    try:
-        arr = np.asarray(got)
-    except ValueError:
-        return f"returned a {type(got).__name__} that is not a rectangular array of numbers"
-    if arr.dtype.kind not in "fiu":
-        return f"returned an array of {arr.dtype}, expected numbers of shape {shape}"
-    if arr.shape != shape:
-        return f"returned shape {arr.shape}, expected {shape}"
-    if arr.dtype != np.float64:
-        return f"returned dtype {arr.dtype}, expected float64 (compute in float64)"
-    return None
-
-
-def _as_tensor(x: Any) -> torch.Tensor:
-    return x if isinstance(x, torch.Tensor) else torch.from_numpy(np.asarray(x))
-
-
 def _call(fn: Callable, case: Case) -> tuple[Any, str | None]:
     """``fn(*case.args)`` and None, or None and the failure in words."""
     name = getattr(fn, "__name__", "your function")
@@ -456,30 +429,21 @@ def run_check(
     rtol: float = 1e-7,
     atol: float = 1e-9,
     item: str | None = None,
-    numpy: bool = False,
 ) -> CheckResult:
     """Run ``fn`` on every case, compare with ``reference``, print one line.
 
     Tensor answers are compared with :func:`tensor_problem` (with ``properties``); with
-    ``numpy``, answers (and the reference's and mistakes' results) are numpy arrays,
-    checked with :func:`numpy_problem` and then compared as tensors; with ``item`` set,
-    answers are sequences compared with :func:`sequence_problem`. When an answer is
-    wrong and equals one of the ``mistakes`` (or is not finite where the case has a
-    ``nan_hint``), the hint is added. The first case that fails is reported; when none
-    does, the line says so.
+    ``item`` set, answers are sequences compared with :func:`sequence_problem`. When an
+    answer is wrong and equals one of the ``mistakes`` (or is not finite where the case
+    has a ``nan_hint``), the hint is added. The first case that fails is reported; when
+    none does, the line says so.
     """
     for case in cases:
         got, failure = _call(fn, case)
         if failure is not None:
             return _report(exercise, False, failure)
         expected = reference(*case.args, **case.kwargs)
-        if numpy:
-            problem = numpy_problem(got, np.asarray(expected))
-            if problem is None:
-                got, expected = _as_tensor(got), _as_tensor(expected)
-                problem = tensor_problem(got, expected, rtol=rtol, atol=atol,
-                                         properties=properties)  # fmt: skip
-        elif item is None:
+        if item is None:
             problem = tensor_problem(got, expected, rtol=rtol, atol=atol, properties=properties)
         else:
             problem = sequence_problem(got, expected, item)
@@ -494,17 +458,9 @@ def _hint(got: Any, case: Case, mistakes: Sequence[Mistake], *, rtol, atol, item
     """The hint of the known mistake that ``got`` equals, if any."""
     if case.nan_hint and isinstance(got, torch.Tensor) and not torch.isfinite(got).all():
         return case.nan_hint
-    if not isinstance(got, torch.Tensor) and item is None:
-        return None  # not an array at all: no mistake of the list can be it
     for hint, wrong in mistakes:
-        try:
-            expected = wrong(*case.args, **case.kwargs)
-        except Exception:  # a mistake that cannot happen on this input (an index past the end)
-            continue
+        expected = wrong(*case.args, **case.kwargs)
         if item is None:
-            expected = _as_tensor(expected)
-            if got.shape != expected.shape:
-                continue
             same = tensor_problem(got, expected, rtol=rtol, atol=atol) is None
         else:
             same = sequence_problem(got, expected, item) is None
@@ -722,6 +678,67 @@ def check_plane_rotation(fn: Callable) -> CheckResult:
 # --- notebook 06: the evaluation protocol -----------------------------------------------
 
 
+def numpy_problem(got: Any, expected: np.ndarray) -> str | None:
+    """What is wrong with ``got`` as a numpy answer of ``expected``'s shape, float64, or
+    None. A list of numbers counts as an array; a torch tensor does not."""
+    shape = tuple(expected.shape)
+    if isinstance(got, torch.Tensor):
+        return (f"returned a torch.Tensor, expected a numpy array of shape {shape} "
+                "(the protocol works in numpy)")  # fmt: skip
+    if not isinstance(got, np.ndarray | list | tuple):
+        return f"returned a {type(got).__name__}, expected a numpy array of shape {shape}"
+    try:
+        arr = np.asarray(got)
+    except ValueError:
+        return f"returned a {type(got).__name__} that is not a rectangular array of numbers"
+    if arr.dtype.kind not in "fiu":
+        return f"returned an array of {arr.dtype}, expected numbers of shape {shape}"
+    if arr.shape != shape:
+        return f"returned shape {arr.shape}, expected {shape}"
+    if arr.dtype != np.float64:
+        return f"returned dtype {arr.dtype}, expected float64 (compute in float64)"
+    return None
+
+
+def _tensor_valued(fn: Callable) -> Callable:
+    """``fn`` with its result as a torch tensor (numpy arrays and lists of numbers)."""
+
+    def as_tensor(*args, **kwargs):
+        out = fn(*args, **kwargs)
+        return out if isinstance(out, torch.Tensor) else torch.from_numpy(np.asarray(out))
+
+    as_tensor.__name__ = getattr(fn, "__name__", "your function")  # for the messages
+    return as_tensor
+
+
+def run_numpy_check(
+    exercise: str,
+    fn: Callable,
+    cases: Sequence[Case],
+    reference: Callable,
+    *,
+    mistakes: Sequence[Mistake] = (),
+    rtol: float = 1e-7,
+    atol: float = 1e-9,
+) -> CheckResult:
+    """:func:`run_check` for answers that are numpy arrays (float64), as the protocol's.
+
+    First every case's answer is checked as an array (:func:`numpy_problem`, so that a
+    message speaks numpy); then the values, the reference's and the mistakes' results
+    as tensors, through :func:`run_check`.
+    """
+    for case in cases:
+        got, failure = _call(fn, case)
+        if failure is None:
+            failure = numpy_problem(got, np.asarray(reference(*case.args, **case.kwargs)))
+            failure = failure and f"{failure} ({case.label})"
+        if failure is not None:
+            return _report(exercise, False, failure)
+    mistakes = [(hint, _tensor_valued(wrong)) for hint, wrong in mistakes]
+    return run_check(exercise, _tensor_valued(fn), cases, _tensor_valued(reference),
+                     mistakes=mistakes, rtol=rtol, atol=atol)  # fmt: skip
+
+
 def euler_error(predicted: np.ndarray, future: np.ndarray) -> np.ndarray:
     """The protocol's Euler-angle error of one window: ``predicted`` [F, 99] and the
     whole ground truth ``future`` [100, 99] (raw expmaps) -> [F] (rad).
@@ -851,8 +868,8 @@ def check_euler_error(fn: Callable) -> CheckResult:
          "(data_tools.protocol.to_euler or rotations.expmap_to_euler)",
          lambda p, f: _euler_mistake(p, f, euler=False)),
     ]  # fmt: skip
-    return run_check("euler_error", fn, cases, euler_error, mistakes=mistakes, numpy=True,
-                     rtol=1e-9, atol=1e-12)  # fmt: skip
+    return run_numpy_check("euler_error", fn, cases, euler_error, mistakes=mistakes,
+                           rtol=1e-9, atol=1e-12)  # fmt: skip
 
 
 def _mpjpe_mistake(predicted, truth, *, reduce="mean", root_at_origin=True):
@@ -901,8 +918,8 @@ def check_mpjpe_error(fn: Callable) -> CheckResult:
          "ignored; forward_kinematics does that by default, root_at_origin=True)",
          lambda p, t: _mpjpe_mistake(p, t, root_at_origin=False)),
     ]  # fmt: skip
-    return run_check("mpjpe_error", fn, cases, mpjpe_error, mistakes=mistakes, numpy=True,
-                     rtol=1e-9, atol=1e-9)  # fmt: skip
+    return run_numpy_check("mpjpe_error", fn, cases, mpjpe_error, mistakes=mistakes,
+                           rtol=1e-9, atol=1e-9)  # fmt: skip
 
 
 def _scores_mistake(errors, horizons_ms, *, frame="single", offset=1, pooled=False,
@@ -914,7 +931,9 @@ def _scores_mistake(errors, horizons_ms, *, frame="single", offset=1, pooled=Fal
         curve = e[0] if first_window else e.mean(0)  # [F]
         if frame == "running":
             curve = np.cumsum(curve) / np.arange(1, len(curve) + 1)
-        rows.append([curve[ms // 40 - offset] for ms in horizons_ms])
+        # an index past the last frame would raise: NaN there, which matches no answer
+        rows.append([curve[i] if i < len(curve) else np.nan
+                     for i in (ms // 40 - offset for ms in horizons_ms)])  # fmt: skip
     if pooled:
         pooled_curve = np.concatenate([np.asarray(e) for e in errors.values()]).mean(0)
         rows.append([pooled_curve[ms // 40 - 1] for ms in horizons_ms])
@@ -953,5 +972,5 @@ def check_horizon_scores(fn: Callable) -> CheckResult:
         ("an action's score is the mean over all its windows at that frame",
          lambda e, h: _scores_mistake(e, h, first_window=True)),
     ]  # fmt: skip
-    return run_check("horizon_scores", fn, cases, horizon_scores, mistakes=mistakes,
-                     numpy=True, rtol=1e-12, atol=1e-12)  # fmt: skip
+    return run_numpy_check("horizon_scores", fn, cases, horizon_scores, mistakes=mistakes,
+                           rtol=1e-12, atol=1e-12)  # fmt: skip

@@ -819,6 +819,27 @@ def show_error_curves(
     return fig
 
 
+def error_curve_explorer(results: Mapping, *, trained_ms: int | None = None):
+    """Two dropdowns, the action (or the mean over actions) and the metric, over
+    :func:`show_error_curves` of ``results`` (row name -> metric -> ProtocolResult).
+    Needs a running notebook kernel to move; returns the widget."""
+    import ipywidgets as widgets
+
+    if not results:
+        raise DataError("results: no model to show")
+    first = next(iter(results.values()))
+    metric_names = {"euler": "Euler angles", "mpjpe_mm": "MPJPE"}
+    metrics = [(metric_names.get(m, m), m) for m in first]
+    actions = [MEAN_OVER_ACTIONS, *next(iter(first.values())).actions]
+    action = widgets.Dropdown(options=actions, value=MEAN_OVER_ACTIONS, description="action")
+    metric = widgets.Dropdown(options=metrics, value=metrics[0][1], description="metric")
+
+    def render(action: str, metric: str) -> None:
+        show_error_curves(results, action, metric, trained_ms=trained_ms)
+
+    return _interactive(render, {"action": action, "metric": metric})
+
+
 # --- lesson pictures: joint orders, matrices, protocol windows -----------------------
 
 # A pose for diagrams: upright, arms out sideways, legs a little apart. The clavicles turn
@@ -1081,24 +1102,3 @@ def rbf_explorer(frames):
         show_rbf(x, tau, step)
 
     return _interactive(render, {"tau": tau, "step": step})
-
-
-def error_curve_explorer(results: Mapping, *, trained_ms: int | None = None):
-    """Two dropdowns, the action (or the mean over actions) and the metric, over
-    :func:`show_error_curves` of ``results`` (row name -> metric -> ProtocolResult).
-    Needs a running notebook kernel to move; returns the widget."""
-    import ipywidgets as widgets
-
-    if not results:
-        raise DataError("results: no model to show")
-    first = next(iter(results.values()))
-    metric_names = {"euler": "Euler angles", "mpjpe_mm": "MPJPE"}
-    metrics = [(metric_names.get(m, m), m) for m in first]
-    actions = [MEAN_OVER_ACTIONS, *next(iter(first.values())).actions]
-    action = widgets.Dropdown(options=actions, value=MEAN_OVER_ACTIONS, description="action")
-    metric = widgets.Dropdown(options=metrics, value=metrics[0][1], description="metric")
-
-    def render(action: str, metric: str) -> None:
-        show_error_curves(results, action, metric, trained_ms=trained_ms)
-
-    return _interactive(render, {"action": action, "metric": metric})

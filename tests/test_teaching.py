@@ -300,24 +300,6 @@ def test_check_plane_rotation(capsys):
     assert "dtype torch.float32" in single.message
 
 
-def test_plane_rotation_is_the_rotation_of_one_plane():
-    Q = teaching.plane_rotation(4, 1, 3, math.pi / 2)
-    e1 = torch.zeros(4, dtype=torch.float64)
-    e1[1] = 1.0
-    torch.testing.assert_close(Q @ e1, torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=torch.float64))
-    with pytest.raises(ValueError, match="must differ"):
-        teaching.plane_rotation(3, 1, 1, 0.5)
-
-
-def test_worked_example_gives_the_reading_notes_numbers():
-    pred, truth = teaching.worked_example()
-    assert pred.shape == truth.shape == (1, 3, 2) and pred.dtype == torch.float64
-    loss = losses.weighted_gram_loss(pred, truth, tau=1.0)
-    assert loss.item() == pytest.approx(
-        (1 + 2 * math.exp(-2) + math.exp(-4) + 2 * math.exp(-6)) / 50
-    )
-
-
 # --- notebook 06: the protocol's exercises ---------------------------------------------------
 
 
@@ -465,3 +447,21 @@ def test_lesson_checkpoints_of_the_shipped_index(capsys):
     names = teaching.lesson_checkpoints(synthetic)
     assert names and set(names) <= {e["name"] for e in list_pretrained()}
     assert {"scrnn-synthetic", "resgru-synthetic"} <= set(names)
+
+
+def test_plane_rotation_is_the_rotation_of_one_plane():
+    Q = teaching.plane_rotation(4, 1, 3, math.pi / 2)
+    e1 = torch.zeros(4, dtype=torch.float64)
+    e1[1] = 1.0
+    torch.testing.assert_close(Q @ e1, torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=torch.float64))
+    with pytest.raises(ValueError, match="must differ"):
+        teaching.plane_rotation(3, 1, 1, 0.5)
+
+
+def test_worked_example_gives_the_reading_notes_numbers():
+    pred, truth = teaching.worked_example()
+    assert pred.shape == truth.shape == (1, 3, 2) and pred.dtype == torch.float64
+    loss = losses.weighted_gram_loss(pred, truth, tau=1.0)
+    assert loss.item() == pytest.approx(
+        (1 + 2 * math.exp(-2) + math.exp(-4) + 2 * math.exp(-6)) / 50
+    )
