@@ -212,6 +212,21 @@ def stable_widget_ids(nb):
     return nb
 
 
+def _regenerate_apart(path: Path, progress: bool) -> float:
+    """:func:`regenerate` of one notebook in a process of its own; the seconds it took."""
+    start = time.perf_counter()
+    done = subprocess.run(
+        [sys.executable, "-m", "scrnn_lite.cli", "notebooks", "regenerate", str(path)],
+        capture_output=True, text=True,
+    )  # fmt: skip
+    if done.returncode != 0:
+        said = done.stderr.strip().splitlines()
+        raise ConfigError(said[-1] if said else f"{path}: regenerating failed ({done.returncode})")
+    if progress:
+        print(done.stderr.strip(), file=sys.stderr)
+    return time.perf_counter() - start
+
+
 def regenerate(paths: Iterable[str | os.PathLike], *, progress: bool = True) -> list[float]:
     """Re-run each notebook on a fresh kernel and store its outputs; the seconds each took."""
     import nbformat
@@ -222,10 +237,14 @@ def regenerate(paths: Iterable[str | os.PathLike], *, progress: bool = True) -> 
         print(f"note: {DATA_ENV} is ignored here; stored outputs are those of the synthetic data")
     from nbclient.exceptions import CellExecutionError
 
-    seconds = []
-    for path in map(Path, paths):
+    paths = [Path(p) for p in paths]
+    for path in paths:
         if not path.is_file():
             raise ConfigError(f"{path}: no such notebook")
+    if len(paths) > 1:  # one process per notebook: a second kernel in one process can die
+        return [_regenerate_apart(path, progress) for path in paths]
+    seconds = []
+    for path in paths:
         nb = nbformat.read(path, as_version=4)
         start = time.perf_counter()
         try:
