@@ -102,7 +102,7 @@ def export(run_dir: str | os.PathLike, name: str, data: str, subject: int, note:
         "note": note,
         "scores": {
             "subject": f"S{subject}" + (" (synthetic)" if data == "synthetic" else ""),
-            "data": data,
+            "data": "synthetic" if data == "synthetic" else "Human3.6M",
             "windows": "srnn8",
             "euler": {str(ms): v for ms, v in result["euler"].average.items()},
         },

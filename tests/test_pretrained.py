@@ -37,13 +37,19 @@ def test_a_shipped_checkpoint_reproduces_its_recorded_score(entry):
     subject = int(entry["scores"]["subject"].split()[0][1:])
     recorded = {int(ms): v for ms, v in entry["scores"]["euler"].items()}
     dataset = open_dataset(data)
-    for fast in (True, False):
-        run = pretrained.load_pretrained(entry["name"], fast=fast)
-        assert run.name == entry["model"]
-        got = evaluate(run.predictor(), dataset, subject=subject, horizons_ms=tuple(recorded),
-                       metrics=("euler",))["euler"].average  # fmt: skip
-        for ms, value in recorded.items():
-            assert math.isclose(got[ms], value, rel_tol=1e-5), (fast, ms, got[ms], value)
+    run = pretrained.load_pretrained(entry["name"])
+    assert run.name == entry["model"]
+    got = evaluate(run.predictor(), dataset, subject=subject, horizons_ms=tuple(recorded),
+                   metrics=("euler",))["euler"]  # fmt: skip
+    for ms, value in recorded.items():
+        assert math.isclose(got.average[ms], value, rel_tol=1e-5), (ms, got.average[ms], value)
+    # the reference model, from the same file, scores the same (one action: it is slower)
+    reference = pretrained.load_pretrained(entry["name"], fast=False)
+    action = sorted(got.actions)[0]
+    ref = evaluate(reference.predictor(), dataset, subject=subject, actions=[action],
+                   horizons_ms=tuple(recorded), metrics=("euler",))["euler"]  # fmt: skip
+    for ms, value in got.actions[action].items():
+        assert math.isclose(ref.actions[action][ms], value, rel_tol=1e-5), (action, ms)
 
 
 def test_an_unknown_name_lists_the_shipped_ones():
