@@ -517,16 +517,9 @@ def _earlier_seconds(run_dir: Path) -> tuple[int, float]:
 
 def _result_json(r: protocol.ProtocolResult) -> dict:
     """A protocol result without the window starts (the protocol fixes them), with curves."""
-    return {
-        "subject": r.subject,
-        "windows": r.windows,
-        "metric": r.metric,
-        "horizons_ms": list(r.horizons_ms),
-        "actions": {a: {str(ms): v for ms, v in vals.items()} for a, vals in r.actions.items()},
-        "average": {str(ms): v for ms, v in r.average.items()},
-        "curves": {a: [round(float(v), 6) for v in c] for a, c in r.curves.items()},
-        "unscored": dict(r.unscored),
-    }
+    out = {k: v for k, v in r.to_json().items() if k not in ("starts", "model")}
+    out["curves"] = {a: [round(float(v), 6) for v in c] for a, c in r.curves.items()}
+    return out
 
 
 def _validation_curve(run_dir: Path) -> list[list[float]]:

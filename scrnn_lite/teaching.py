@@ -369,29 +369,27 @@ def symmetric(got: torch.Tensor, tol: float = 1e-9) -> str | None:
     return None
 
 
-def unit_diagonal(got: torch.Tensor, tol: float = 1e-9) -> str | None:
-    """Property: every diagonal entry (of the last two dims) is 1."""
+def _diagonal_is(got: torch.Tensor, value: float, tol: float) -> str | None:
+    """The first diagonal entry (of the last two dims) that is not ``value``, in words."""
     diag = got.diagonal(dim1=-2, dim2=-1)
-    off = (diag - 1).abs() > tol
+    off = (diag - value).abs() > tol
     if off.any():
         flat = int(off.flatten().nonzero()[0])
         idx = _unravel(flat, tuple(diag.shape))
         where = [*idx[:-1], idx[-1], idx[-1]]
-        return f"diagonal entry {where} is {_num(diag.flatten()[flat].item())}, not 1"
+        return f"diagonal entry {where} is {_num(diag.flatten()[flat].item())}, not {value:g}"
     return None
+
+
+def unit_diagonal(got: torch.Tensor, tol: float = 1e-9) -> str | None:
+    """Property: every diagonal entry (of the last two dims) is 1."""
+    return _diagonal_is(got, 1.0, tol)
 
 
 def zero_diagonal(got: torch.Tensor, tol: float = 1e-12) -> str | None:
     """Property: every diagonal entry (of the last two dims) is 0, as the joint attention's
     ``alpha_kk`` are (a joint does not attend to itself)."""
-    diag = got.diagonal(dim1=-2, dim2=-1)
-    off = diag.abs() > tol
-    if off.any():
-        flat = int(off.flatten().nonzero()[0])
-        idx = _unravel(flat, tuple(diag.shape))
-        where = [*idx[:-1], idx[-1], idx[-1]]
-        return f"diagonal entry {where} is {_num(diag.flatten()[flat].item())}, not 0"
-    return None
+    return _diagonal_is(got, 0.0, tol)
 
 
 def orthogonal(got: torch.Tensor, tol: float = 1e-9) -> str | None:
