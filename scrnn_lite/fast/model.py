@@ -27,7 +27,7 @@ import numpy as np
 import torch
 import torch.nn.functional as nnf
 
-from ..attention import JointAttention, SkeletonAttention
+from ..attention import JointAttention, SkeletonAttention, uniform_context
 from ..cells import SAGRUCell
 from ..config import ModelConfig
 from ..errors import ConfigError
@@ -139,9 +139,6 @@ class FastSCRNN(SCRNN):
         h_a = (alpha[:, None, :] @ F)[:, 0]  # [B, d]
         return alpha, (h_a / F.shape[1] if self.config.skel_context_norm == "mean_T" else h_a)
 
-    def _uniform_h_a(self, F):
-        return F.mean(1) if self.config.skel_context_norm == "mean_T" else F.sum(1)
-
     def _joint_weights(self, m_sum):
         """``alpha_kl`` [B, K, K] (Eq. 13-14) from ``M_k 1`` [B, K, 3]."""
         ja = self.joint_attention
@@ -186,7 +183,7 @@ class FastSCRNN(SCRNN):
         gx_all = nnf.linear(F[:, :-1], sc.W_x, sc.b_x).unbind(1)
         ga_fixed = None
         if with_context and not attend:  # "w/o skeleton attention": h_a is the plain mean
-            ga_fixed = nnf.linear(self._uniform_h_a(F), sc.W_a)
+            ga_fixed = nnf.linear(uniform_context(F, self.config.skel_context_norm), sc.W_a)
         W_state = SharedWeight(sc.W_state if attend else sc.W_state[: 2 * self.H])
         W_ch = SharedWeight(sc.W_ch)
         for t in range(F.shape[1] - 1):
@@ -230,7 +227,7 @@ class FastSCRNN(SCRNN):
                 m_obs_terms = spatial.apply(sp, sp.W_m, M_obs)  # [B, K, 3 gates, 3, T+1]
         ga_fixed = None
         if self.skel_context and not self.attends:
-            ga_fixed = nnf.linear(self._uniform_h_a(F), sc.W_a)
+            ga_fixed = nnf.linear(uniform_context(F, self.config.skel_context_norm), sc.W_a)
         Q_carry = None
         x_prev = F[:, -1]  # x~_0 = x_T
         last_observed = F[:, -1]
