@@ -371,7 +371,7 @@ def comparison_runs(p: Preset, short: TrainConfig) -> list[StudyRun]:
                     train=short.replace(objective="mse")))  # fmt: skip
     other = dict(p.other_optimizer)
     opt = other["optimizer"]
-    words = f"optimizer = {_changes_text(other)}"
+    words = _changes_text(other)
     runs.append(
         one(f"scrnn-{opt}", f"SC-RNN ({opt})", "reading", words, train=short.replace(**other))
     )

@@ -256,7 +256,8 @@ def runs_table(results: dict[str, dict]) -> list[str]:
     rows = []
     for r in results.values():
         b, t, h = r["budget"], r["training"], r["hardware"]
-        hw = f"{h['cpu']}, {h['cpu_cores']} cores, {h['torch_threads']} threads, {h['device']}"
+        threads = f"{h['torch_threads']} thread" + ("s" if h["torch_threads"] != 1 else "")
+        hw = f"{h['cpu']}, {h['cpu_cores']} cores, {threads}, {h['device']}"
         if "gpu" in h:
             hw += f" ({h['gpu']})"
         if "load_average_at_end" in h:
@@ -268,8 +269,9 @@ def runs_table(results: dict[str, dict]) -> list[str]:
                 str(b["steps"]),
                 f"{b['batch_size_per_process']} x {b['processes']}",
                 str(b["sequences"]),
-                f"{b['optimizer']}, {b['learning_rate']:g}",
-                str(b["hidden_size"]),
+                # a model with nothing to train has neither
+                f"{b['optimizer']}, {b['learning_rate']:g}" if b["steps"] else "-",
+                str(b["hidden_size"]) if b["steps"] else "-",
                 str(t["best_step"] if t["best_step"] is not None else "-"),
                 _cell(t["best_val_error"], 3),
                 _minutes(t["wall_s"]),

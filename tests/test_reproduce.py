@@ -300,6 +300,29 @@ def test_the_readings_table_compares_with_the_named_run(study):
                          f"{m256[0] - m256[1]:+.3f}"]  # fmt: skip
 
 
+def test_the_runs_table_gives_each_runs_budget_and_none_to_zero_velocity(study):
+    report = (study / "report.md").read_text()
+    section = report.split("## Runs", 1)[1].split("\n## ", 1)[0]
+    rows = {
+        cells[0]: cells
+        for line in section.splitlines()
+        if line.startswith("| ") and not line.startswith("| run ")
+        for cells in [[c.strip() for c in line.strip("|").split("|")]]
+        if not set(cells[0]) <= {"-"}
+    }
+    assert sorted(rows) == sorted(RUNS.split(","))
+    # steps, batch x processes, sequences, optimiser, hidden
+    assert rows["zero-velocity"][2:7] == ["0", "4 x 1", "0", "-", "-"]
+    assert rows["resgru"][2:7] == ["4", "4 x 1", "16", "adam, 0.001", "8"]
+    threads = torch.get_num_threads()
+    assert f", {threads} thread{'s' if threads != 1 else ''}, cpu" in rows["resgru"][-1]
+
+
+def test_the_sgd_run_says_its_change_once():
+    sgd = runs_by_name("cpu")["scrnn-sgd"]
+    assert sgd.change == "optimizer = sgd, learning_rate = 0.0005, momentum = 0.9"
+
+
 # --- skip and resume -----------------------------------------------------------------
 
 
