@@ -496,29 +496,86 @@ def plot_windows(results: dict[str, dict], path: Path) -> Path:
     return _save(fig, path)
 
 
-def plot_validation(results: dict[str, dict], path: Path) -> Path:
-    """Validation error against step: short-term runs (with zero-velocity's level) on the
-    left, long-term runs on the right (their errors are over 560-1000 ms)."""
+def panels(results: dict[str, dict], base: str) -> list[tuple[str, list[str]]]:
+    """The study's runs in groups small enough to read on one axes: each group of
+    comparisons beside the run it changes, then the long-term runs."""
+    by_group: dict[str, list[str]] = {}
+    for k, r in results.items():
+        g = "long" if r["term"] == "long" else r["group"]
+        by_group.setdefault(g, []).append(k)
+    with_base = [base] if base in results else []
+    out = [
+        ("models", by_group.get("baseline", []) + by_group.get("scrnn", []) + with_base),
+        ("ablations and orders", with_base + by_group.get("ablation", []) + by_group.get("order", [])),
+        ("readings", [k for k in by_group.get("reading", []) if k != base]),
+        ("long term", by_group.get("long", [])),
+    ]  # fmt: skip
+    readings = out[2][1]
+    if readings:  # each reading beside the run it changes
+        compared = [results[k].get("compares_with") for k in readings]
+        out[2] = ("readings", list(dict.fromkeys([c for c in compared if c in results] + readings)))
+    return [(t, names) for t, names in out if set(names) - set(with_base)]
+
+
+def _grid(n: int, size=(6.0, 4.0)):
     import matplotlib.pyplot as plt
 
-    terms = [t for t in ("short", "long") if any(r["term"] == t for r in results.values())]
-    fig, axes = plt.subplots(1, len(terms), figsize=(7 * len(terms), 4), squeeze=False)
-    for ax, term in zip(axes[0], terms):
-        ax.set_prop_cycle(color=plt.cm.tab20.colors)
-        for name, r in results.items():
-            curve = r["training"]["validation"]
-            if r["term"] != term or not curve:
-                continue
-            if name == "zero-velocity":
-                ax.axhline(curve[0][1], color="black", ls="--", lw=1, label=name)
-            else:
+    cols = min(n, 2)
+    rows = -(-n // cols)
+    fig, axes = plt.subplots(
+        rows, cols, figsize=(size[0] * cols, size[1] * rows), squeeze=False, layout="constrained"
+    )
+    for ax in axes.flat:
+        ax.set_prop_cycle(color=plt.cm.tab10.colors)
+    for ax in list(axes.flat)[n:]:
+        ax.axis("off")
+    return fig, list(axes.flat)[:n]
+
+
+def plot_validation(results: dict[str, dict], path: Path, base: str) -> Path:
+    """Validation error against step, a panel per group of runs (:func:`panels`); the
+    short-term panels show zero-velocity's level, the long-term one is over 560-1000 ms."""
+    groups = [
+        (t, [k for k in names if results[k]["training"]["validation"]])
+        for t, names in panels(results, base)
+    ]
+    groups = [(t, names) for t, names in groups if names]
+    zv = results.get("zero-velocity", {}).get("training", {}).get("validation")
+    fig, axes = _grid(max(1, len(groups)))
+    for ax, (title, names) in zip(axes, groups):
+        long = title == "long term"
+        if zv and not long:
+            ax.axhline(zv[0][1], color="black", ls="--", lw=1, label="zero-velocity")
+        for name in names:
+            curve = results[name]["training"]["validation"]
+            if name != "zero-velocity":
                 ax.plot([c[0] for c in curve], [c[1] for c in curve], marker="o", ms=2, label=name)
-        hz = "80-400 ms" if term == "short" else "560-1000 ms"
+        hz = "560-1000 ms" if long else "80-400 ms"
         ax.set_xlabel("step")
-        ax.set_ylabel(f"validation error (rad, mean over {hz})")
-        ax.set_title(f"validation on S11 during training, {term} term")
+        ax.set_ylabel(f"S11 validation error (rad, mean {hz})")
+        ax.set_title(title)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
+    fig.suptitle("validation during training (the selected checkpoint is each curve's minimum)")
+    return _save(fig, path)
+
+
+def plot_scrnn(results: dict[str, dict], path: Path, base: str) -> Path:
+    """SC-RNN's ablations and orders, and its readings: error against prediction time,
+    each panel with its base and zero-velocity."""
+    from .viz import plot_error_curves
+
+    groups = [
+        (t, names)
+        for t, names in panels(results, base)
+        if t in ("ablations and orders", "readings")
+    ]
+    fig, axes = _grid(max(1, len(groups)))
+    for ax, (title, names) in zip(axes, groups):
+        shown = (["zero-velocity"] if "zero-velocity" in results else []) + names
+        plot_error_curves({k: protocol_result(results[k]) for k in shown}, ax=ax)
+        ax.set_xlim(0, 420)  # short-term runs: zero-velocity's long tail would hide them
+        ax.set_title(f"SC-RNN: {title}")
     return _save(fig, path)
 
 
@@ -549,15 +606,10 @@ def write_plots(study, results: dict[str, dict]) -> list[Path]:
                 title="MPJPE against prediction time (srnn8)",
             )
         )
-    scrnn = scrnn_runs(results)
-    if scrnn:
-        paths.append(
-            plot_averages(
-                scrnn, out / "errors_scrnn.png", title="SC-RNN: ablations, orders, readings"
-            )
-        )
+    if scrnn_runs(results):
+        paths.append(plot_scrnn(results, out / "errors_scrnn.png", base_name(study.preset)))
     paths.append(plot_windows(results, out / "windows.png"))
-    paths.append(plot_validation(results, out / "validation.png"))
+    paths.append(plot_validation(results, out / "validation.png", base_name(study.preset)))
     return paths
 
 
