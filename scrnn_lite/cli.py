@@ -8,7 +8,7 @@
     scrnn bench [--json OUT]
     scrnn doctor [--json]                         will the notebooks run here?
     scrnn notebooks student OUT | scrnn notebooks regenerate [NOTEBOOK ...]
-    scrnn reproduce --preset cpu|paper --out DIR [--only NAME,...] [--data ROOT] [--list]
+    scrnn reproduce --preset cpu|paper --out DIR [--only NAME,...] [--data ROOT] [--jobs N] [--list]
 
 Errors a user can cause print one line (no traceback; ``SCRNN_DEBUG=1`` shows it) and
 exit with status 2.
@@ -478,7 +478,7 @@ def cmd_reproduce(args) -> int:
     if not data:
         raise ConfigError("--data: give a Human3.6M folder (or 'synthetic'), or set H36M_ROOT")
     failed = reproduce(args.preset, args.out, data, only=args.only, progress=not args.quiet,
-                       iterations=args.iterations)  # fmt: skip
+                       iterations=args.iterations, jobs=args.jobs)  # fmt: skip
     if failed:
         names = ", ".join(failed)
         print(f"scrnn reproduce: stopped: {names} (see {args.out}/report.md)", file=sys.stderr)
@@ -636,6 +636,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--iterations",
         type=int,
         help="scale the preset to this many steps (its schedule in proportion)",
+    )
+    r.add_argument(
+        "--jobs",
+        type=int,
+        default=1,
+        help="runs side by side, each a process with its share of the cores (default 1; "
+        "2 on 2 cores trains nearly twice as fast)",
     )
     r.add_argument("--quiet", action="store_true")
     r.set_defaults(func=cmd_reproduce)

@@ -695,41 +695,50 @@ class Study:
         todo = select(self.runs, only)
         failed = {}
         for i, sr in enumerate(todo, 1):
-            state = self._agree(self.status(sr) if self.rank == 0 else None)
-            head = f"[{i}/{len(todo)}] {sr.name}"
-            if state == "finished":
-                self._say(f"{head}: finished already ({self.out / sr.name / RESULTS}); skipped")
-                continue
-            self._say(
-                f"{head}: {sr.row}; {sr.change}; "
-                + (
-                    "continuing from its last checkpoint"
-                    if state == "unfinished"
-                    else f"{sr.run.train.iterations} steps of batch "
-                    f"{sr.run.train.batch_size * self.world_size}"
-                )
+            error = self.run_one(sr, f"[{i}/{len(todo)}] {sr.name}")
+            if error is not None:
+                failed[sr.name] = error
+        self.write_report()
+        return failed
+
+    def run_one(self, sr: StudyRun, head: str) -> str | None:
+        """Train and score one run unless it has finished; returns why it stopped, if it
+        did."""
+        state = self._agree(self.status(sr) if self.rank == 0 else None)
+        if state == "finished":
+            self._say(f"{head}: finished already ({self.out / sr.name / RESULTS}); skipped")
+            return None
+        self._say(
+            f"{head}: {sr.row}; {sr.change}; "
+            + (
+                "continuing from its last checkpoint"
+                if state == "unfinished"
+                else f"{sr.run.train.iterations} steps of batch "
+                f"{sr.run.train.batch_size * self.world_size}"
             )
-            try:
-                train_s, resumed_at = self.train_one(sr, resume=state == "unfinished")
-            except TrainingStopped as e:
-                failed[sr.name] = str(e)
-                if self.rank == 0:
-                    (self.out / sr.name / FAILED).write_text(json.dumps({"error": str(e)}))
-                self._say(f"{head}: stopped: {e}")
-                continue
+        )
+        try:
+            train_s, resumed_at = self.train_one(sr, resume=state == "unfinished")
+        except TrainingStopped as e:
             if self.rank == 0:
-                (self.out / sr.name / FAILED).unlink(missing_ok=True)
-                t0 = time.perf_counter()
-                scored = self.score_one(sr)
-                result = self.result_of(sr, train_s, resumed_at, scored, time.perf_counter() - t0)
-                (self.out / sr.name / RESULTS).write_text(json.dumps(result, indent=1))
-                self._say(f"{head}: {finished_line(result)}")
+                (self.out / sr.name / FAILED).write_text(json.dumps({"error": str(e)}))
+            self._say(f"{head}: stopped: {e}")
+            return str(e)
+        if self.rank == 0:
+            (self.out / sr.name / FAILED).unlink(missing_ok=True)
+            t0 = time.perf_counter()
+            scored = self.score_one(sr)
+            result = self.result_of(sr, train_s, resumed_at, scored, time.perf_counter() - t0)
+            (self.out / sr.name / RESULTS).write_text(json.dumps(result, indent=1))
+            self._say(f"{head}: {finished_line(result)}")
+        return None
+
+    def write_report(self) -> None:
         if self.rank == 0:
             from .reproduce_report import write_report
 
             paths = write_report(self)
             self._say(f"wrote {paths[0]} (with {paths[1].name} and {len(paths) - 2} plots)")
-        return failed
 
     def _say(self, msg: str) -> None:
         if self.rank == 0:
@@ -779,6 +788,96 @@ def init_distributed() -> bool:
     return True
 
 
+# --- several runs at once ----------------------------------------------------------
+
+
+def threads_per_job(jobs: int) -> int:
+    """Each of ``jobs`` runs side by side gets an equal share of the cores (at least one):
+    the small configs are bound by operator calls, so processes of one thread each train
+    nearly ``jobs`` times as fast as one process with all the threads."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return max(1, (cores or 1) // jobs)
+
+
+def _job(preset_name: str, iterations: int | None, out: str, data: str, name: str, head: str,
+         threads: int) -> tuple[str, str | None, list[str]]:  # fmt: skip
+    """One run of the study in a process of its own; returns (name, why it stopped or None,
+    the lines it would have printed)."""
+    torch.set_num_threads(threads)
+    p = preset(preset_name)
+    p = p.scaled(iterations) if iterations is not None else p
+    lines: list[str] = []
+    study = Study(p, out, data, progress=False, say=lines.append)
+    return name, study.run_one(next(r for r in study.runs if r.name == name), head), lines
+
+
+def _steps_done(run_dir: Path) -> int:
+    """The last logged step of a run folder (0 before its first log line)."""
+    log = run_dir / "log.jsonl"
+    try:
+        tail = log.read_bytes()[-4096:].decode(errors="replace").splitlines()
+    except OSError:
+        return 0
+    for line in reversed(tail):
+        try:
+            return int(json.loads(line)["step"])
+        except (ValueError, KeyError, TypeError):
+            continue
+    return 0
+
+
+def run_parallel(study: Study, only, jobs: int, iterations: int | None) -> dict:
+    """The selected runs, ``jobs`` at a time, each in a process of its own with
+    :func:`threads_per_job` threads; one progress bar over all their steps."""
+    import multiprocessing as mp
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+    from tqdm.auto import tqdm
+
+    todo = select(study.runs, only)
+    states = {sr.name: study.status(sr) for sr in todo}
+    for i, sr in enumerate(todo, 1):
+        if states[sr.name] == "finished":
+            study.say(f"[{i}/{len(todo)}] {sr.name}: finished already; skipped")
+    left = [(i, sr) for i, sr in enumerate(todo, 1) if states[sr.name] != "finished"]
+    failed: dict[str, str] = {}
+    if left:
+        threads = threads_per_job(jobs)
+        study.say(
+            f"{len(left)} run(s), {min(jobs, len(left))} at a time, {threads} thread(s) each: "
+            + ", ".join(sr.name for _, sr in left)
+        )
+        total = sum(sr.run.train.iterations for _, sr in left)
+        bar = tqdm(total=total, unit="step", desc="study", disable=not study.progress,
+                   dynamic_ncols=True)  # fmt: skip
+        ctx = mp.get_context("spawn")  # a fresh interpreter: no torch threads inherited
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
+            futures = {
+                pool.submit(_job, study.preset.name, iterations, str(study.out), study.data,
+                            sr.name, f"[{i}/{len(todo)}] {sr.name}", threads): sr
+                for i, sr in left
+            }  # fmt: skip
+            pending = set(futures)
+            while pending:
+                done, pending = wait(pending, timeout=2.0, return_when=FIRST_COMPLETED)
+                for f in done:
+                    name, error, lines = f.result()
+                    for line in lines:
+                        bar.write(line) if study.progress else study.say(line)
+                    if error is not None:
+                        failed[name] = error
+                steps = sum(
+                    min(_steps_done(study.out / sr.name), sr.run.train.iterations)
+                    if f in pending
+                    else sr.run.train.iterations
+                    for f, sr in futures.items()
+                )
+                bar.update(steps - bar.n)
+        bar.close()
+    study.write_report()
+    return failed
+
+
 def reproduce(
     preset_name: str,
     out: str | os.PathLike,
@@ -788,14 +887,24 @@ def reproduce(
     progress: bool = True,
     say=print,
     iterations: int | None = None,
+    jobs: int = 1,
 ) -> dict:
     """Run the study (``only``: some of its runs) into ``out``; returns the failed runs.
-    ``iterations`` scales the preset's budget (and its schedule) to that many steps."""
+    ``iterations`` scales the preset's budget (and its schedule) to that many steps;
+    ``jobs`` runs that many side by side, each in a process of its own."""
+    if jobs < 1:
+        raise ConfigError(f"--jobs {jobs}: give a number of runs at a time >= 1")
+    if jobs > 1 and int(os.environ.get("WORLD_SIZE", "1")) > 1:
+        raise ConfigError("--jobs: not under torchrun (there each run is already data-parallel)")
+    if jobs > 1 and dataset is not None:
+        raise ConfigError("--jobs: each job opens the data itself; give it by path")
     started = init_distributed()
     try:
         p = preset(preset_name)
         p = p.scaled(iterations) if iterations is not None else p
         study = Study(p, out, data, dataset=dataset, progress=progress, say=say)
+        if jobs > 1:
+            return run_parallel(study, only, jobs, iterations)
         return study.run(only)
     finally:
         if started:

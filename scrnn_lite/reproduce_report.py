@@ -504,9 +504,10 @@ def panels(results: dict[str, dict], base: str) -> list[tuple[str, list[str]]]:
         g = "long" if r["term"] == "long" else r["group"]
         by_group.setdefault(g, []).append(k)
     with_base = [base] if base in results else []
+    changes = by_group.get("ablation", []) + by_group.get("order", [])
     out = [
         ("models", by_group.get("baseline", []) + by_group.get("scrnn", []) + with_base),
-        ("ablations and orders", with_base + by_group.get("ablation", []) + by_group.get("order", [])),
+        ("ablations and orders", with_base + changes),
         ("readings", [k for k in by_group.get("reading", []) if k != base]),
         ("long term", by_group.get("long", [])),
     ]  # fmt: skip

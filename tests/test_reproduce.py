@@ -28,6 +28,7 @@ from scrnn_lite.reproduce import (
     reproduce,
     select,
     study_runs,
+    threads_per_job,
 )
 from scrnn_lite.train import train
 
@@ -321,6 +322,52 @@ def test_the_runs_table_gives_each_runs_budget_and_none_to_zero_velocity(study):
 def test_the_sgd_run_says_its_change_once():
     sgd = runs_by_name("cpu")["scrnn-sgd"]
     assert sgd.change == "optimizer = sgd, learning_rate = 0.0005, momentum = 0.9"
+
+
+# --- several runs at once ----------------------------------------------------------
+
+
+def _scores(path) -> dict:
+    return read(path / RESULTS)["scoring"]["scores"]
+
+
+def test_jobs_run_side_by_side_and_score_as_one_at_a_time(study, tmp_path, capsys):
+    """Two processes of one thread give each run the scores it has when the runs go one
+    after another (the same seeds; only the threads' summation order may differ)."""
+    out = tmp_path / "side-by-side"
+    shutil.copytree(study / "zero-velocity", out / "zero-velocity")  # finished: skipped
+    code, printed, _ = run_cli(capsys, "reproduce", "--preset", "test", "--out", out, "--only",
+                               RUNS, "--data", "synthetic", "--jobs", "2", "--quiet")  # fmt: skip
+    assert code == 0
+    assert "[1/4] zero-velocity: finished already; skipped" in printed
+    assert "3 run(s), 2 at a time, " in printed
+    for name in ("resgru", "scrnn", "scrnn-residual"):
+        assert re.search(rf"\[\d/4\] {name}: done: trained in ", printed), name
+        got, want = _scores(out / name), _scores(study / name)
+        for w in ("srnn8", "srnn256"):
+            for m in ("euler", "mpjpe_mm"):
+                g, e = got[w][m]["average"], want[w][m]["average"]
+                assert g.keys() == e.keys()
+                assert list(g.values()) == pytest.approx(list(e.values()), rel=1e-5), (name, w)
+        assert read(out / name / RESULTS)["hardware"]["torch_threads"] == threads_per_job(2)
+    assert (out / "zero-velocity" / RESULTS).read_bytes() == (
+        study / "zero-velocity" / RESULTS
+    ).read_bytes()
+    assert sorted(read(out / "results.json")["runs"]) == sorted(RUNS.split(","))
+
+
+def test_jobs_must_be_a_positive_count(tmp_path, capsys):
+    code, _, err = run_cli(capsys, "reproduce", "--preset", "test", "--out", tmp_path,
+                           "--data", "synthetic", "--jobs", "0")  # fmt: skip
+    assert code == 2
+    assert "--jobs 0" in err and ">= 1" in err
+
+
+def test_each_job_gets_its_share_of_the_cores(monkeypatch):
+    import scrnn_lite.reproduce as rp
+
+    monkeypatch.setattr(rp.os, "sched_getaffinity", lambda _: set(range(16)), raising=False)
+    assert [threads_per_job(j) for j in (1, 2, 3, 16, 32)] == [16, 8, 5, 1, 1]
 
 
 # --- skip and resume -----------------------------------------------------------------
