@@ -641,8 +641,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--jobs",
         type=int,
         default=1,
-        help="runs side by side, each a process with its share of the cores (default 1; "
-        "2 on 2 cores trains nearly twice as fast)",
+        help="runs side by side, each a process with its share of the cores (default 1)",
     )
     r.add_argument("--quiet", action="store_true")
     r.set_defaults(func=cmd_reproduce)

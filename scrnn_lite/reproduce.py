@@ -793,8 +793,8 @@ def init_distributed() -> bool:
 
 def threads_per_job(jobs: int) -> int:
     """Each of ``jobs`` runs side by side gets an equal share of the cores (at least one):
-    the small configs are bound by operator calls, so processes of one thread each train
-    nearly ``jobs`` times as fast as one process with all the threads."""
+    the small configs are bound by operator calls, so processes of fewer threads each
+    get more training done than one process with all the threads."""
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     return max(1, (cores or 1) // jobs)
 
