@@ -218,6 +218,84 @@ def readings(results: dict[str, dict]) -> list[str]:
     return _table(head, rows, right_from=3)
 
 
+# (claim, run, its long-term run, paper row, other run, its long-term run, paper row,
+# paper table): each claim is "the first is better (lower error) than the second"
+CLAIMS = (
+    ("SC-RNN better than zero-velocity", "base", "scrnn-long", None,
+     "zero-velocity", "zero-velocity", None, None),
+    ("SC-RNN better than Res-GRU", "base", "scrnn-long", "SC-RNN",
+     "resgru", "resgru-long", "Res-GRU [1]", "table3"),
+    ("SC-RNN better than MHU", "base", "scrnn-long", "SC-RNN", "mhu", None, "MHU [20]", "table3"),
+    ("SC-RNN better than ERD", "base", "scrnn-long", "SC-RNN", "erd", None, "ERD [18]", "table3"),
+    ("SC-RNN better than LSTM-3LR", "base", "scrnn-long", "SC-RNN",
+     "lstm3lr", None, "LSTM-3LR [18]", "table3"),
+    ("SCA helps (SC-RNN better than w/o SCA)", "base", None, "SC-RNN",
+     "scrnn-no-sca", None, "SC-RNN w/o SCA", "table3"),
+    ("skeleton attention helps", "base", None, "SC-RNN",
+     "scrnn-no-skeleton-attention", None, "SC-RNN w/o skeleton attention", "table3"),
+    ("joint attention helps", "base", None, "SC-RNN",
+     "scrnn-no-joint-attention", None, "SC-RNN w/o joint attention", "table3"),
+    ("traveling order better than ID order", "base", None, "Traveling-based sequence",
+     "scrnn-order-id", None, "ID-based sequence", "table2"),
+    ("traveling order better than surrounding order", "base", None, "Traveling-based sequence",
+     "scrnn-order-surrounding", None, "Surrounding-based sequence", "table2"),
+)  # fmt: skip
+
+
+def _measured(
+    results: dict[str, dict], short: str, long: str | None, windows: str = "srnn8"
+) -> dict[int, float]:
+    """A model's measured averages: its short-term run's, then its long-term run's."""
+    vals = dict(average(results[short], windows)) if short in results else {}
+    if long and long != short and long in results:
+        longer = average(results[long], windows)
+        vals.update({ms: v for ms, v in longer.items() if ms > max(SHORT)})
+    return vals
+
+
+def _holds(a: Mapping[int, float], b: Mapping[int, float]) -> tuple[int, int]:
+    """(horizons at which a is lower than b, horizons both have)."""
+    common = [ms for ms in ALL if ms in a and ms in b]
+    return sum(a[ms] < b[ms] for ms in common), len(common)
+
+
+def claims(results: dict[str, dict], paper: dict, base: str) -> tuple[list[str], list[str]]:
+    """The paper's claims, horizon by horizon, in its tables and as measured: a table
+    and a verdict that counts every claim at every horizon."""
+    head = ["claim", "paper, S5", "measured", "on 256 windows", *(f"{ms}ms" for ms in ALL)]
+    rows, tally = [], {"every": 0, "some": 0, "none": 0, "not run": 0}
+    for words, a, a_long, pa, b, b_long, pb, table in CLAIMS:
+        a = base if a == "base" else a
+        ma, mb = _measured(results, a, a_long), _measured(results, b, b_long)
+        if table is None:
+            in_paper = "not reported"
+        else:
+            ta, tb = paper[table][pa], paper[table][pb]
+            k, n = _holds({int(m): v for m, v in ta.items()}, {int(m): v for m, v in tb.items()})
+            in_paper = f"{k} of {n}"
+        k, n = _holds(ma, mb)
+        k256, n256 = _holds(
+            _measured(results, a, a_long, "srnn256"), _measured(results, b, b_long, "srnn256")
+        )
+        if n == 0:
+            tally["not run"] += 1
+            measured = on256 = "not run"
+        else:
+            tally["every" if k == n else "none" if k == 0 else "some"] += 1
+            measured, on256 = f"{k} of {n}", f"{k256} of {n256}"
+        margins = [f"{ma[ms] - mb[ms]:+.3f}" if ms in ma and ms in mb else "" for ms in ALL]
+        rows.append([words, in_paper, measured, on256, *margins])
+    verdict = (
+        f"Of these {len(CLAIMS)} claims, {tally['every']} "
+        + ("holds" if tally["every"] == 1 else "hold")
+        + " here at every measured "
+        f"horizon, {tally['some']} at some, {tally['none']} at none"
+        + (f"; {tally['not run']} not measured (runs not run)" if tally["not run"] else "")
+        + "."
+    )
+    return _table(head, rows, right_from=1), [verdict]
+
+
 def _signed(a, b) -> str:
     return "-" if a is None or b is None else f"{a - b:+.3f}"
 
@@ -318,6 +396,7 @@ def render(study, results: dict[str, dict]) -> str:
     role = "test" if subject == 5 else "validation"
     n = max((n_actions(r) for r in listed), default=0)
     base = base_name(p)
+    claim_table, claim_verdict = claims(results, paper, base)
     lines = [
         f"# Reproduction of SC-RNN's tables: preset `{p.name}`",
         "",
@@ -335,6 +414,18 @@ def render(study, results: dict[str, dict]) -> str:
         f"Ablations, orders and readings each change one switch of `{base}`" + base_words(p) + ".",
         "",
         f"Finished runs: {len(results)} of {len(study.runs)}.",
+        "",
+        "## The paper's claims, horizon by horizon (srnn8)",
+        "",
+        *claim_verdict,
+        "",
+        "In how many of the horizons each claim holds, in the paper's tables and as "
+        "measured (on the 8 windows, and on the 256); the columns are the measured margin "
+        "on the 8 windows (the first model's error minus the second's, rad: negative where "
+        "the claim holds). SC-RNN is `" + base + "` (and its "
+        "long-term run beyond 400 ms).",
+        "",
+        *claim_table,
         "",
         "## Table 3: average over actions (Euler-angle error, rad, srnn8)",
         "",

@@ -301,6 +301,31 @@ def test_the_readings_table_compares_with_the_named_run(study):
                          f"{m256[0] - m256[1]:+.3f}"]  # fmt: skip
 
 
+def test_the_claims_are_counted_horizon_by_horizon(study):
+    report = (study / "report.md").read_text()
+    section = report.split("## The paper's claims", 1)[1].split("\n## ", 1)[0]
+    rows = {
+        cells[0]: cells[1:]
+        for line in section.splitlines()
+        if line.startswith("| ") and not line.startswith("| claim ")
+        for cells in [[c.strip() for c in line.strip("|").split("|")]]
+        if not set(cells[0]) <= {"-"}
+    }
+    sc, rg = (read(study / n / RESULTS)["scoring"]["scores"] for n in ("scrnn-residual", "resgru"))
+    a, b = sc["srnn8"]["euler"]["average"], rg["srnn8"]["euler"]["average"]
+    a256, b256 = sc["srnn256"]["euler"]["average"], rg["srnn256"]["euler"]["average"]
+    row = rows["SC-RNN better than Res-GRU"]
+    # the paper's Table 3 has SC-RNN below Res-GRU at all 8 horizons
+    assert row[0] == "8 of 8"
+    assert row[1] == f"{sum(a[ms] < b[ms] for ms in a)} of {len(a)}"
+    assert row[2] == f"{sum(a256[ms] < b256[ms] for ms in a256)} of {len(a256)}"
+    assert row[3:7] == [f"{a[str(ms)] - b[str(ms)]:+.3f}" for ms in protocol.SHORT_TERM_MS]
+    assert row[7:] == [""] * 4  # no long-term run in this study
+    assert rows["SC-RNN better than MHU"][1:3] == ["not run", "not run"]
+    assert rows["SC-RNN better than zero-velocity"][0] == "not reported"
+    assert "8 not measured (runs not run)." in section  # only two claims have both runs
+
+
 def test_the_runs_table_gives_each_runs_budget_and_none_to_zero_velocity(study):
     report = (study / "report.md").read_text()
     section = report.split("## Runs", 1)[1].split("\n## ", 1)[0]
