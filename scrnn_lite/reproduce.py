@@ -826,6 +826,10 @@ def _steps_done(run_dir: Path) -> int:
     return 0
 
 
+def _steps_to_train(sr: StudyRun) -> int:
+    return 0 if sr.run.model.model == "zero-velocity" else sr.run.train.iterations
+
+
 def run_parallel(study: Study, only, jobs: int, iterations: int | None) -> dict:
     """The selected runs, ``jobs`` at a time, each in a process of its own with
     :func:`threads_per_job` threads; one progress bar over all their steps."""
@@ -847,8 +851,16 @@ def run_parallel(study: Study, only, jobs: int, iterations: int | None) -> dict:
             f"{len(left)} run(s), {min(jobs, len(left))} at a time, {threads} thread(s) each: "
             + ", ".join(sr.name for _, sr in left)
         )
-        total = sum(sr.run.train.iterations for _, sr in left)
-        bar = tqdm(total=total, unit="step", desc="study", disable=not study.progress,
+
+        def steps_done(sr: StudyRun, running: bool) -> int:
+            if not running:
+                return _steps_to_train(sr)
+            return min(_steps_done(study.out / sr.name), _steps_to_train(sr))
+
+        total = sum(_steps_to_train(sr) for _, sr in left)
+        # an unfinished run's steps are behind it: they are not part of the rate
+        bar = tqdm(total=total, initial=sum(steps_done(sr, True) for _, sr in left),
+                   unit="step", desc="study", disable=not study.progress,
                    dynamic_ncols=True)  # fmt: skip
         ctx = mp.get_context("spawn")  # a fresh interpreter: no torch threads inherited
         with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
@@ -861,18 +873,17 @@ def run_parallel(study: Study, only, jobs: int, iterations: int | None) -> dict:
             while pending:
                 done, pending = wait(pending, timeout=2.0, return_when=FIRST_COMPLETED)
                 for f in done:
-                    name, error, lines = f.result()
+                    try:
+                        name, error, lines = f.result()
+                    except Exception as e:  # the job's process died: the others go on
+                        name, lines = futures[f].name, []
+                        error = f"its process failed: {type(e).__name__}: {e}"
+                        lines.append(f"{futures[f].name}: stopped: {error}")
                     for line in lines:
                         bar.write(line) if study.progress else study.say(line)
                     if error is not None:
                         failed[name] = error
-                steps = sum(
-                    min(_steps_done(study.out / sr.name), sr.run.train.iterations)
-                    if f in pending
-                    else sr.run.train.iterations
-                    for f, sr in futures.items()
-                )
-                bar.update(steps - bar.n)
+                bar.update(sum(steps_done(sr, f in pending) for f, sr in futures.items()) - bar.n)
         bar.close()
     study.write_report()
     return failed
