@@ -63,14 +63,24 @@ def load_pretrained(name: str, device="cpu", fast: bool = True):
     return load_run(pretrained_path(name), device=device, fast=fast)
 
 
+DESCRIBED_MS = ("80", "160", "320", "400", "560", "1000")
+
+
 def describe() -> str:
-    """The shipped checkpoints as a table: name, data, budget, recorded scores."""
-    rows = ["| name | trained on | budget | scored on | 80 | 160 | 320 | 400 ms |",
-            "| --- | --- | --- | --- | --- | --- | --- | --- |"]  # fmt: skip
+    """The shipped checkpoints as a table: name, data, budget, the future frames T' it
+    was trained to predict, recorded scores ("-" where not scored)."""
+    rows = ["| name | trained on | budget | T' | scored on | "
+            + " | ".join(DESCRIBED_MS) + " ms |",
+            "| --- | --- | --- | ---: | --- |" + " ---: |" * len(DESCRIBED_MS)]  # fmt: skip
     for e in list_pretrained():
         s = e["scores"]
-        cells = " | ".join(f"{s['euler'][ms]:.3f}" for ms in ("80", "160", "320", "400"))
-        rows.append(f"| {e['name']} | {e['data']} | {e['budget']} | {s['subject']} | {cells} |")
+        cells = " | ".join(
+            f"{s['euler'][ms]:.3f}" if ms in s["euler"] else "-" for ms in DESCRIBED_MS
+        )
+        rows.append(
+            f"| {e['name']} | {e['data']} | {e['budget']} | {e.get('future_frames', '-')} | "
+            f"{s['subject']} | {cells} |"
+        )
     return "\n".join(rows)
 
 
@@ -99,6 +109,7 @@ def export(run_dir: str | os.PathLike, name: str, data: str, subject: int, note:
         "budget": f"{cfg.train.iterations} steps, batch {cfg.train.batch_size}, "
         f"{cfg.train.optimizer} lr {cfg.train.learning_rate}, hidden {cfg.model.hidden_size}",
         "step": int(ckpt["step"]),
+        "future_frames": cfg.train.n_future,
         "note": note,
         "scores": {
             "subject": f"S{subject}" + (" (synthetic)" if data == "synthetic" else ""),

@@ -52,6 +52,19 @@ def test_a_shipped_checkpoint_reproduces_its_recorded_score(entry):
         assert math.isclose(ref.actions[action][ms], value, rel_tol=1e-5), (action, ms)
 
 
+def test_the_index_records_what_each_checkpoint_was_trained_to_predict():
+    for e in SHIPPED:
+        run = pretrained.load_pretrained(e["name"])
+        assert e["future_frames"] == run.run_config.train.n_future, e["name"]
+    rows = {line.split(" | ")[0].lstrip("| "): line for line in pretrained.describe().splitlines()}
+    for e in SHIPPED:
+        cells = [c.strip() for c in rows[e["name"]].strip("|").split("|")]
+        assert cells[3] == str(e["future_frames"])
+        want = [f"{e['scores']['euler'][ms]:.3f}" if ms in e["scores"]["euler"] else "-"
+                for ms in ("80", "160", "320", "400", "560", "1000")]  # fmt: skip
+        assert cells[5:] == want, e["name"]
+
+
 def test_an_unknown_name_lists_the_shipped_ones():
     with pytest.raises(ConfigError, match="no shipped checkpoint 'nothing'; shipped: .*scrnn"):
         pretrained.load_pretrained("pretrained:nothing")
