@@ -799,13 +799,11 @@ def threads_per_job(jobs: int) -> int:
     return max(1, (cores or 1) // jobs)
 
 
-def _job(preset_name: str, iterations: int | None, out: str, data: str, name: str, head: str,
+def _job(p: Preset, out: str, data: str, name: str, head: str,
          threads: int) -> tuple[str, str | None, list[str]]:  # fmt: skip
     """One run of the study in a process of its own; returns (name, why it stopped or None,
     the lines it would have printed)."""
     torch.set_num_threads(threads)
-    p = preset(preset_name)
-    p = p.scaled(iterations) if iterations is not None else p
     lines: list[str] = []
     study = Study(p, out, data, progress=False, say=lines.append)
     return name, study.run_one(next(r for r in study.runs if r.name == name), head), lines
@@ -830,7 +828,7 @@ def _steps_to_train(sr: StudyRun) -> int:
     return 0 if sr.run.model.model == "zero-velocity" else sr.run.train.iterations
 
 
-def run_parallel(study: Study, only, jobs: int, iterations: int | None) -> dict:
+def run_parallel(study: Study, only, jobs: int) -> dict:
     """The selected runs, ``jobs`` at a time, each in a process of its own with
     :func:`threads_per_job` threads; one progress bar over all their steps."""
     import multiprocessing as mp
@@ -865,8 +863,8 @@ def run_parallel(study: Study, only, jobs: int, iterations: int | None) -> dict:
         ctx = mp.get_context("spawn")  # a fresh interpreter: no torch threads inherited
         with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
             futures = {
-                pool.submit(_job, study.preset.name, iterations, str(study.out), study.data,
-                            sr.name, f"[{i}/{len(todo)}] {sr.name}", threads): sr
+                pool.submit(_job, study.preset, str(study.out), study.data, sr.name,
+                            f"[{i}/{len(todo)}] {sr.name}", threads): sr
                 for i, sr in left
             }  # fmt: skip
             pending = set(futures)
@@ -880,7 +878,10 @@ def run_parallel(study: Study, only, jobs: int, iterations: int | None) -> dict:
                         error = f"its process failed: {type(e).__name__}: {e}"
                         lines.append(f"{futures[f].name}: stopped: {error}")
                     for line in lines:
-                        bar.write(line) if study.progress else study.say(line)
+                        if study.progress:
+                            bar.write(line)  # above the bar, not through it
+                        else:
+                            study.say(line)
                     if error is not None:
                         failed[name] = error
                 bar.update(sum(steps_done(sr, f in pending) for f, sr in futures.items()) - bar.n)
@@ -915,7 +916,7 @@ def reproduce(
         p = p.scaled(iterations) if iterations is not None else p
         study = Study(p, out, data, dataset=dataset, progress=progress, say=say)
         if jobs > 1:
-            return run_parallel(study, only, jobs, iterations)
+            return run_parallel(study, only, jobs)
         return study.run(only)
     finally:
         if started:

@@ -599,13 +599,9 @@ def panels(results: dict[str, dict], base: str) -> list[tuple[str, list[str]]]:
     out = [
         ("models", by_group.get("baseline", []) + by_group.get("scrnn", []) + with_base),
         ("ablations and orders", with_base + changes),
-        ("readings", [k for k in by_group.get("reading", []) if k != base]),
+        ("readings", with_base + [k for k in by_group.get("reading", []) if k != base]),
         ("long term", by_group.get("long", [])),
     ]  # fmt: skip
-    readings = out[2][1]
-    if readings:  # each reading beside the run it changes
-        compared = [results[k].get("compares_with") for k in readings]
-        out[2] = ("readings", list(dict.fromkeys([c for c in compared if c in results] + readings)))
     return [(t, names) for t, names in out if set(names) - set(with_base)]
 
 
