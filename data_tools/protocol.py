@@ -195,6 +195,23 @@ def zero_velocity(observed: np.ndarray, horizon: int) -> np.ndarray:
 
 zero_velocity.name = "zero-velocity"  # the row name tables give it
 
+DAMPING = 0.5
+
+
+def damped_velocity(observed: np.ndarray, horizon: int, damping: float = DAMPING) -> np.ndarray:
+    """Damped velocity: ``x_n = x_{n-1} + damping^n (x_T - x_{T-1})``, ``x_0 = x_T``.
+
+    A parameter-free bar one step above zero-velocity: the pose goes on in the direction
+    it was moving, slowing down, and stops after ``damping / (1 - damping)`` last steps.
+    """
+    observed = np.asarray(observed, dtype=np.float64)
+    v = observed[:, -1] - observed[:, -2]  # [W, 99]
+    reach = np.cumsum(damping ** np.arange(1, horizon + 1))  # [horizon]
+    return observed[:, -1:] + reach[None, :, None] * v[:, None]
+
+
+damped_velocity.name = "damped velocity"
+
 
 # --- results -------------------------------------------------------------------------
 

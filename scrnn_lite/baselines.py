@@ -57,6 +57,27 @@ class ZeroVelocity(Predictor):
         return (out, None) if return_attention else out
 
 
+class DampedVelocity(Predictor):
+    """Damped velocity: the last observed velocity, halved at every step (no parameters).
+
+    ``x~_n = x~_{n-1} + a^n (x_T - x_{T-1})`` for ``n = 1..T'``, ``x~_0 = x_T``, with
+    ``a = config.damping`` (0.5), in all 99 dims; the pose drifts on by at most
+    ``a / (1 - a)`` times the last step and then stands. A bar above zero-velocity: a
+    model that does not beat it has not learned the basic dynamics of motion.
+    """
+
+    name = "damped-velocity"
+
+    def forward(self, observed, horizon, teacher=None, return_attention=False):
+        self.check_inputs(observed, horizon)
+        a = self.config.damping
+        v = observed[:, -1] - observed[:, -2]  # [B, 99], the last observed velocity
+        n = torch.arange(1, horizon + 1, dtype=observed.dtype, device=observed.device)
+        reach = (a**n).cumsum(0)  # [horizon]: sum_{m <= n} a^m
+        out = observed[:, -1:] + reach[None, :, None] * v[:, None]  # [B, horizon, 99]
+        return (out, None) if return_attention else out
+
+
 # --- encode-then-roll-out recurrent baselines -------------------------------------------
 
 
@@ -127,6 +148,9 @@ class ResGRU(_Seq2Seq):
         self.H = config.hidden_size
         self.gru = nn.GRU(self.d, self.H, batch_first=True)  # tied: encoder and decoder
         self.readout = nn.Linear(self.H, self.d)  # W, b
+        if config.residual_start == "zero":  # x~_n = x~_{n-1} at step 0: zero-velocity
+            nn.init.zeros_(self.readout.weight)
+            nn.init.zeros_(self.readout.bias)
 
     def core(self, u, state):
         h_seq, h = self.gru(u, state)  # [B, L, H], [1, B, H]

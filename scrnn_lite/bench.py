@@ -20,9 +20,13 @@ what the default "flatten" spatial GRU costs).
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
 import platform
 import statistics
+import subprocess
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -30,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from . import __version__
+from . import __version__, threads
 from .config import model_config
 from .errors import ConfigError
 from .fast import native
@@ -38,6 +42,20 @@ from .outputs import check_output_path, write_text
 from .registry import build_model
 
 LATENCY_FRAMES = 25  # 1 s at 25 Hz
+
+# what each --busy process does, the same in every run: small torch operations with
+# torch's own default threads (a second notebook kernel or training would), not the kit's
+# policy, so that the load is the one users meet
+BUSY_LOOP = """
+import sys, torch
+torch.manual_seed(0)
+a, w = torch.randn(32, 256), torch.randn(256, 768)
+(a @ w).tanh_()
+print("ready", flush=True)
+while True:
+    for _ in range(100):
+        (a @ w).tanh_().sum()
+"""
 
 
 @dataclass(frozen=True)
@@ -73,6 +91,7 @@ def median_time(fn: Callable[[], None], repeats: int, warmup: int, device) -> tu
     _sync(device)
     times = []
     for _ in range(repeats):
+        threads.tick()
         t0 = time.perf_counter()
         fn()
         _sync(device)
@@ -88,6 +107,7 @@ def paired_times(fns: dict, repeats: int, warmup: int, device) -> dict[str, list
     times: dict[str, list[float]] = {name: [] for name in fns}
     for _ in range(repeats):
         for name, fn in fns.items():
+            threads.tick()
             _sync(device)
             t0 = time.perf_counter()
             fn()
@@ -158,7 +178,18 @@ def matmul_gflops(batch: int, hidden: int, device, repeats: int = 20) -> float:
     return 2 * batch * hidden * 3 * hidden * n_inner / t / 1e9
 
 
-def bench_config(cfg: BenchConfig, device, repeats: int, with_reference: bool, log) -> dict:
+def busy_summary(quiet: dict, loaded: dict) -> str:
+    """The busy figures as multiples of the quiet ones."""
+    parts = []
+    for name, label in (("scrnn", "SC-RNN"), ("resgru", "Res-GRU")):
+        step = loaded[name]["train_step_s"] / quiet[name]["train_step_s"]
+        lat = loaded[name]["latency_ms"] / quiet[name]["latency_ms"]
+        parts.append(f"{label} train step {step:.2f}x, latency {lat:.2f}x")
+    return "busy / quiet: " + "; ".join(parts)
+
+
+def bench_config(cfg: BenchConfig, device, repeats: int, with_reference: bool, log,
+                 flops: bool = True) -> dict:  # fmt: skip
     torch.manual_seed(0)
     models = {
         "scrnn": build_model(model_config("scrnn", hidden_size=cfg.hidden_size,
@@ -191,6 +222,11 @@ def bench_config(cfg: BenchConfig, device, repeats: int, with_reference: bool, l
         log(f"  {name:7s} train step {t * 1e3:8.1f} ms   latency (1 s ahead) {lat * 1e3:6.1f} ms")
     out["vs_resgru"] = median_ratio(train_times["scrnn"], train_times["resgru"])
     out["latency_vs_resgru"] = median_ratio(lat_times["scrnn"], lat_times["resgru"])
+    out["threads"] = torch.get_num_threads()  # at the end of the timing (adaptive: may change)
+    if not flops:
+        log(f"  SC-RNN / Res-GRU: train step {out['vs_resgru']:.2f}x, {out['threads']} "
+            "thread(s) at the end")  # fmt: skip
+        return out
     for name, model in models.items():
         model.train()
         gflop = count_flops(training_step_fn(model, batch, cfg)) / 1e9
@@ -241,6 +277,28 @@ def gpu_throughput(model, cfg: BenchConfig, device) -> dict:
     }
 
 
+@contextlib.contextmanager
+def busy_processes(n: int):
+    """``n`` other processes doing small torch operations (:data:`BUSY_LOOP`) for the
+    duration of the block; each has started computing before the block begins."""
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "SCRNN_THREADS")}  # fmt: skip
+    procs = [subprocess.Popen([sys.executable, "-c", BUSY_LOOP], env=env,
+                              stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+             for _ in range(n)]  # fmt: skip
+    try:
+        for p in procs:
+            if p.stdout.readline().strip() != "ready":
+                raise RuntimeError("a --busy process did not start (torch failed to import?)")
+        time.sleep(threads.CHECK_EVERY_S * 1.5)  # the policy sees the load before timing
+        yield
+    finally:
+        for p in procs:
+            p.kill()
+        for p in procs:
+            p.wait()
+
+
 def environment(device) -> dict:
     env = {
         "library_version": __version__,
@@ -263,9 +321,14 @@ def run_bench(
     configs=None,
     repeats: int = 5,
     log=print,
+    busy: int = 0,
 ) -> dict:
     """Run the benchmark, print it, and (optionally) write the JSON. ``configs``: names
-    of :data:`BENCH_CONFIGS` (default :data:`DEFAULT_CONFIGS`)."""
+    of :data:`BENCH_CONFIGS` (default :data:`DEFAULT_CONFIGS`). ``busy``: time each
+    config a second time beside that many busy torch processes (:func:`busy_processes`)
+    and print both figures."""
+    if busy < 0:
+        raise ConfigError(f"--busy {busy}: give a number of busy processes >= 0")
     configs = DEFAULT_CONFIGS if configs is None else tuple(configs)
     unknown = [name for name in configs if name not in BENCH_CONFIGS]
     if unknown:
@@ -286,6 +349,12 @@ def run_bench(
             f"T' {cfg.n_future}, {cfg.joint_order} order, "
             f"{cfg.spatial_weights!r} spatial GRU")  # fmt: skip
         report["configs"][name] = bench_config(cfg, dev, repeats, name == "paper", log)
+        if busy:
+            log(f"{name}, beside {busy} busy torch process(es):")
+            with busy_processes(busy):
+                loaded = bench_config(cfg, dev, repeats, False, log, flops=False)
+            report["configs"][name]["busy"] = {"processes": busy, **loaded}
+            log("  " + busy_summary(report["configs"][name], loaded))
     paper, workshop = report["configs"].get("paper"), report["configs"].get("workshop")
     if paper:
         report["speedup"] = paper.get("speedup")

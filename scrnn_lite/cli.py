@@ -2,7 +2,7 @@
 
     scrnn demo [--out DIR]                        the README's main job
     scrnn train --data ROOT|synthetic --model scrnn [--ablation A] [--order O] [--out DIR]
-    scrnn evaluate --model zero-velocity|RUN_DIR|CKPT --data ROOT --subject 5 [--json OUT]
+    scrnn evaluate --model zero-velocity|damped-velocity|RUN_DIR|CKPT --data ROOT --subject 5
     scrnn predict / animate --model ... --data ... --subject ... --action ...
     scrnn data check ROOT | scrnn data synth ROOT
     scrnn bench [--json OUT]
@@ -253,13 +253,15 @@ def default_run_dir(run) -> Path:
 
 
 def _predictor(spec: str, device: str):
-    """``zero-velocity`` or a run folder / checkpoint -> (predictor, name, loaded run or None)."""
-    from .evaluate import load_run, zero_velocity_predictor
+    """``zero-velocity``, ``damped-velocity`` or a run folder / checkpoint -> (predictor,
+    name, loaded run or None)."""
+    from .evaluate import UNTRAINED, load_run
     from .train import resolve_device
 
     where = resolve_device(device)  # --device cuda without CUDA is an error for every model
-    if spec == "zero-velocity":
-        return zero_velocity_predictor(), "zero-velocity", None
+    if spec in UNTRAINED:
+        predictor = UNTRAINED[spec]()
+        return predictor, predictor.name, None
     if spec.startswith("pretrained:"):
         from .pretrained import load_pretrained
 
@@ -441,7 +443,8 @@ def cmd_data(args) -> int:
 def cmd_bench(args) -> int:
     from .bench import run_bench
 
-    run_bench(json_path=args.json, device=args.device, configs=args.configs, repeats=args.repeats)
+    run_bench(json_path=args.json, device=args.device, configs=args.configs, repeats=args.repeats,
+              busy=args.busy)  # fmt: skip
     return 0
 
 
@@ -469,7 +472,9 @@ def cmd_reproduce(args) -> int:
     from .reproduce import preset, reproduce, select, study_runs
 
     if args.list:
-        for sr in select(study_runs(preset(args.preset), args.data or "ROOT"), args.only):
+        p = preset(args.preset)
+        p = p if args.seed is None else p.with_seed(args.seed)
+        for sr in select(study_runs(p, args.data or "ROOT"), args.only):
             print(f"{sr.name:30s} {'core ' if sr.core else '     '}{sr.row}; {sr.change}")
         return 0
     if not args.out:
@@ -478,7 +483,7 @@ def cmd_reproduce(args) -> int:
     if not data:
         raise ConfigError("--data: give a Human3.6M folder (or 'synthetic'), or set H36M_ROOT")
     failed = reproduce(args.preset, args.out, data, only=args.only, progress=not args.quiet,
-                       iterations=args.iterations, jobs=args.jobs)  # fmt: skip
+                       iterations=args.iterations, jobs=args.jobs, seed=args.seed)  # fmt: skip
     if failed:
         names = ", ".join(failed)
         print(f"scrnn reproduce: stopped: {names} (see {args.out}/report.md)", file=sys.stderr)
@@ -544,13 +549,15 @@ def build_parser() -> argparse.ArgumentParser:
                 "--model",
                 action="append",
                 required=True,
-                help="zero-velocity, a run folder, a checkpoint or pretrained:NAME (repeatable)",
+                help="zero-velocity, damped-velocity, a run folder, a checkpoint or "
+                "pretrained:NAME (repeatable)",
             )
         else:
             q.add_argument(
                 "--model",
                 required=not optional,
-                help="zero-velocity, a run folder, a checkpoint, or pretrained:NAME",
+                help="zero-velocity, damped-velocity, a run folder, a checkpoint, or "
+                "pretrained:NAME",
             )
         q.add_argument("--data", required=not optional, help="dataset root, or 'synthetic'")
         q.add_argument("--subject", type=int, default=5, help="test subject (default 5)")
@@ -605,6 +612,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="comma-separated: paper, workshop, workshop-left3x3 (default: all three)",
     )
     b.add_argument("--repeats", type=int, default=5)
+    b.add_argument(
+        "--busy",
+        type=int,
+        default=0,
+        metavar="N",
+        help="also time each config beside N other processes doing small torch operations",
+    )
     b.set_defaults(func=cmd_bench)
 
     dr = sub.add_parser("doctor", help="check that the notebooks will run here; say what to fix")
@@ -625,9 +639,11 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument(
         "--preset",
         required=True,
-        choices=("cpu", "paper", "test"),
-        help="cpu: about two hours for the core set on 2 cores; paper: Sec. 4.2",
+        choices=("cpu", "cpu-metric", "paper", "test"),
+        help="cpu: about two hours for the core set on 2 cores; cpu-metric: the same budget "
+        "with the readings that beat zero-velocity (the shipped weights); paper: Sec. 4.2",
     )
+    r.add_argument("--seed", type=int, help="every run's seed (default: the preset's, 0)")
     r.add_argument("--out", help="study folder: a run folder per run, report.md (required)")
     r.add_argument("--only", type=_csv_strs, help="runs by name (or 'core'); see --list")
     r.add_argument("--data", help="Human3.6M folder or 'synthetic' (default: $H36M_ROOT)")
@@ -645,6 +661,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     r.add_argument("--quiet", action="store_true")
     r.set_defaults(func=cmd_reproduce)
+    for q in (d, t, e, b, r, *(sub.choices[n] for n in ("predict", "animate"))):
+        q.add_argument(
+            "--threads",
+            help="torch threads: a number, or 'adaptive' (default: every free core, fewer "
+            "while other processes keep cores busy; also SCRNN_THREADS, OMP_NUM_THREADS)",
+        )
     return p
 
 
@@ -667,7 +689,12 @@ def main(argv: list[str] | None = None) -> int:
     previous = warnings.showwarning
     warnings.showwarning = _kit_warnings(args.command)
     try:
-        return args.func(args)
+        from . import threads
+
+        if not hasattr(args, "threads"):  # the commands that do not compute with torch
+            return args.func(args)
+        with threads.using(threads.policy_from(args.threads)):
+            return args.func(args)
     except (DataError, ConfigError) as e:
         if os.environ.get("SCRNN_DEBUG"):  # the traceback, for a bug report
             raise

@@ -23,10 +23,10 @@ from .errors import ConfigError
 
 # Allowed values, each a Literal type on the field it governs (reading-notes item in
 # the comment there); the tuples are for command-line choices and messages.
-Model = Literal["scrnn", "resgru", "erd", "lstm3lr", "mhu", "zero-velocity"]
+Model = Literal["scrnn", "resgru", "erd", "lstm3lr", "mhu", "zero-velocity", "damped-velocity"]
 Ablation = Literal["none", "no-sca", "no-skeleton-attention", "no-joint-attention"]
 Order = Literal["id", "traveling", "surrounding", "traveling-as-printed"]
-Objective = Literal["mse+wgram", "wgram", "mse", "mse+gram_pair"]
+Objective = Literal["mse+wgram", "wgram", "mse", "mse+gram_pair", "norm", "norm+wgram", "geodesic"]
 GramNorm = Literal["T_obs", "T_future", "none"]
 Optimizer = Literal["sgd", "rmsprop", "adam"]
 Device = Literal["auto", "cpu", "cuda"]
@@ -186,6 +186,10 @@ class ModelConfig(_Serializable):
     skel_context_in_candidate: bool = False
     decoder_feed: Literal["prediction", "ground_truth"] = "prediction"
     residual: bool = False
+    # where a residual model starts (item 4b): "default" (torch's init), or "zero": its
+    # increment is exactly 0 at step 0, so a fresh model predicts zero-velocity (Res-GRU:
+    # a zero read-out; SC-RNN: Eq. 21's term times a per-dim scale that starts at 0)
+    residual_start: Literal["default", "zero"] = "default"
     # --- item 5: joint attention (Eq. 13-14)
     joint_pool: Literal["sum", "mean"] = "sum"
     joint_attn_dim: int = 3
@@ -212,17 +216,26 @@ class ModelConfig(_Serializable):
     erd_encoder_sizes: tuple[int, ...] = (500, 500)
     erd_decoder_sizes: tuple[int, ...] = (500, 100)
     input_noise_std: float = 0.0  # ERD / LSTM-3LR noisy-input training (max std)
+    damping: float = 0.5  # damped velocity: x_n = x_{n-1} + damping^n (x_T - x_{T-1})
 
     _ranges: ClassVar[dict[str, Range]] = {
         "n_observed": Range(2), "hidden_size": Range(1), "skel_attn_dim": Range(1),
         "tau_skel": Range(0, open_low=True), "joint_attn_dim": Range(1),
         "tau_joint": Range(0, open_low=True), "rho": Range(0, open_low=True),
         "num_layers": Range(1), "erd_encoder_sizes": Range(1), "erd_decoder_sizes": Range(1),
-        "input_noise_std": Range(0),
+        "input_noise_std": Range(0), "damping": Range(0, 1),
     }  # fmt: skip
 
     def __post_init__(self):
         self._check()
+        if self.residual_start == "zero" and not (
+            self.residual and self.model in ("scrnn", "resgru")
+        ):
+            raise ConfigError(
+                "residual_start 'zero' starts a residual model at zero-velocity: it needs "
+                f"residual = true and model scrnn or resgru (got residual = {self.residual}, "
+                f"model {self.model!r})"
+            )
         if self.model == "scrnn" and self.joint_set == "all_varying":
             raise ConfigError("joint_set 'all_varying' has no joints; SC-RNN needs a joint set")
         if self.joint_order != "id" and (
@@ -271,6 +284,7 @@ MODEL_DEFAULTS: dict[str, ModelDefaults] = {
     # Tang et al. (assumed form, reading notes item 13), with the pair gram loss
     "mhu": ModelDefaults({"joint_set": "all_varying"}, "mse+gram_pair"),
     "zero-velocity": ModelDefaults({"joint_set": "all_varying"}),
+    "damped-velocity": ModelDefaults({"joint_set": "all_varying"}),
 }  # fmt: skip
 
 
@@ -300,6 +314,10 @@ class TrainConfig(_Serializable):
     gram_norm: GramNorm = "T_obs"
     gram_weights_from: Literal["ground_truth", "prediction"] = "ground_truth"
     loss_space: Literal["normalized", "raw"] = "normalized"
+    # which of the model's dims the objective sees: all it models, or only the scored
+    # ones (dims 6 and up: the protocol zeroes the root's translation and rotation)
+    loss_dims: Literal["modelled", "scored"] = "modelled"
+    gram_on: Literal["poses", "velocities"] = "poses"  # what the weighted gram compares
     mhu_gram_weight: float = 0.01  # weight of the pair gram loss in "mse+gram_pair" (item 13)
     # --- optimiser and schedule (item 11)
     optimizer: Optimizer = "sgd"

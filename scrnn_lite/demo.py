@@ -2,7 +2,8 @@
 
 Generates seeded synthetic motion, trains SC-RNN and Res-GRU briefly on the CPU (the
 "workshop" size: hidden 256, T = 50, T' = 10), scores both with the protocol beside
-zero-velocity on the synthetic test subject 5, prints the table in the paper's layout,
+zero-velocity and damped velocity (the two bars a model must clear to have learned the
+motion's dynamics) on the synthetic test subject 5, prints the table in the paper's layout,
 and writes to the output folder:
 
 - ``results.md`` / ``results.json``: the table and the numbers;
@@ -34,7 +35,13 @@ from data_tools import protocol
 from data_tools.dataset import synthetic_dataset
 
 from .config import RunConfig, TrainConfig, model_config
-from .evaluate import evaluate, load_run, results_json, zero_velocity_predictor
+from .evaluate import (
+    damped_velocity_predictor,
+    evaluate,
+    load_run,
+    results_json,
+    zero_velocity_predictor,
+)
 from .outputs import atomic_output, check_output_folder, write_text
 
 DEMO_HIDDEN = 256
@@ -120,15 +127,12 @@ def run_demo(out: Path, iterations: int | None = None, seed: int = 0, progress: 
     say(f"synthetic motion: subjects {data.subjects}, actions {data.actions()} (seed {seed})")
     windows = protocol.load_windows(data, TEST_SUBJECT)
     hz = protocol.SHORT_TERM_MS
+    # the two bars a trained model has to clear: standing still, and moving on as it was
     results = {
-        "zero-velocity": evaluate(
-            zero_velocity_predictor(),
-            data,
-            horizons_ms=hz,
-            name="zero-velocity",
-            protocol_windows=windows,
-        )
-    }
+        name: evaluate(predictor, data, horizons_ms=hz, name=name, protocol_windows=windows)
+        for name, predictor in (("zero-velocity", zero_velocity_predictor()),
+                                ("damped velocity", damped_velocity_predictor()))
+    }  # fmt: skip
     predictors = {}
     for name, run in demo_runs(iterations, seed).items():
         say(

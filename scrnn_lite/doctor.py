@@ -257,6 +257,32 @@ def _tiny_pass() -> tuple[float, tuple[int, ...]]:
     return time.perf_counter() - start, tuple(prediction.shape)
 
 
+def check_threads() -> Check:
+    """Which thread policy the commands use here (``scrnn_lite.threads``), and whether the
+    environment forces spinning threads that a busy machine makes 100x slower."""
+    from scrnn_lite import threads
+    from scrnn_lite.errors import ConfigError
+
+    try:
+        policy = threads.policy_from()
+    except ConfigError as e:
+        return Check("threads", "fail", str(e), f"Set {threads.ENV} to a number >= 1 or "
+                     "'adaptive', or unset it.")  # fmt: skip
+    cores = len(policy.cores)
+    if policy.fixed is None:
+        summary = (f"commands: adaptive, up to {cores} torch thread(s) (every free core, "
+                   "fewer while other processes keep cores busy); notebooks: 1 thread")  # fmt: skip
+    else:
+        summary = (f"commands: {policy.fixed} torch thread(s), fixed by {policy.source}; "
+                   "notebooks: 1 thread")  # fmt: skip
+    details = {"policy": policy.name, "source": policy.source, "cores": cores}
+    if os.environ.get("OMP_WAIT_POLICY", "").strip().upper() == "ACTIVE":
+        return Check("threads", "warn", summary + "; OMP_WAIT_POLICY=ACTIVE makes threads "
+                     "spin, and a second busy process then slows every step up to 100x",
+                     "Unset OMP_WAIT_POLICY.", details=details)  # fmt: skip
+    return Check("threads", "ok", summary, details=details)
+
+
 def check_model() -> Check:
     try:
         seconds, _ = _tiny_pass()
@@ -607,6 +633,7 @@ CHECKS: list[tuple[Callable[[], Check], tuple[str, ...]]] = [
     (check_python, ()),
     (check_packages, ()),
     (check_torch, ()),
+    (check_threads, ("torch",)),
     (check_model, ("torch",)),
     (check_compiler, ("torch",)),
     (check_widgets, ()),

@@ -23,6 +23,7 @@ import torch
 from data_tools import protocol
 from data_tools.normalization import NormStats
 
+from . import threads
 from .checkpoint import load_checkpoint, load_model_state
 from .config import ModelConfig, RunConfig
 from .errors import ConfigError
@@ -109,6 +110,7 @@ class ModelPredictor:
         outs, records = [], []
         try:
             for i in range(0, len(observed), self.batch_size):
+                threads.tick()
                 x = torch.as_tensor(
                     self.stats.normalize(np.asarray(observed[i : i + self.batch_size])),
                     dtype=self._dtype(),
@@ -128,6 +130,15 @@ class ModelPredictor:
 def zero_velocity_predictor() -> protocol.Predictor:
     """The protocol's zero-velocity predictor (no model, no statistics needed)."""
     return protocol.zero_velocity
+
+
+def damped_velocity_predictor() -> protocol.Predictor:
+    """The parameter-free damped velocity (``data_tools.protocol.damped_velocity``, decay
+    0.5): the bar a model has to clear to have learned the basic dynamics."""
+    return protocol.damped_velocity
+
+
+UNTRAINED = {"zero-velocity": zero_velocity_predictor, "damped-velocity": damped_velocity_predictor}
 
 
 @dataclass
@@ -163,7 +174,7 @@ def display_name(cfg: ModelConfig) -> str:
     """A table row name: "SC-RNN", "SC-RNN w/o SCA", "Res-GRU", ..."""
     base = {
         "scrnn": "SC-RNN", "resgru": "Res-GRU", "erd": "ERD", "lstm3lr": "LSTM-3LR",
-        "mhu": "MHU", "zero-velocity": "zero-velocity",
+        "mhu": "MHU", "zero-velocity": "zero-velocity", "damped-velocity": "damped velocity",
     }[cfg.model]  # fmt: skip
     if cfg.model == "scrnn" and cfg.ablation != "none":
         base += {

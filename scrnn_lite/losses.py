@@ -29,7 +29,7 @@ import math
 import torch
 from torch import Tensor
 
-OBJECTIVES = ("mse+wgram", "wgram", "mse", "mse+gram_pair")
+OBJECTIVES = ("mse+wgram", "wgram", "mse", "mse+gram_pair", "norm", "norm+wgram")
 GRAM_NORMS = ("T_obs", "T_future", "none")
 GRAM_WEIGHTS_FROM = ("ground_truth", "prediction")
 
@@ -183,6 +183,8 @@ def training_loss(
     - "mse": the MSE alone (as Res-GRU).
     - "mse+gram_pair": ``MSE + gram_weight * L_pair`` (MHU; the caller passes
       ``mhu_gram_weight`` as ``gram_weight``).
+    - "norm": the mean un-squared per-frame norm (:func:`frame_norm`), the metric's own
+      reduction; "norm+wgram": that plus ``gram_weight * L_wgram``.
 
     ``gram_weight`` is ignored by "wgram" and "mse". The ``gram_*`` options and
     ``n_observed`` are those of ``weighted_gram_loss``. pred, target: [B, T', D].
@@ -193,7 +195,9 @@ def training_loss(
     terms: dict[str, Tensor] = {}
     if objective in ("mse+wgram", "mse", "mse+gram_pair"):
         terms["mse"] = mse(pred, target)
-    if objective in ("mse+wgram", "wgram"):
+    if objective in ("norm", "norm+wgram"):
+        terms["norm"] = frame_norm(pred, target)
+    if objective in ("mse+wgram", "wgram", "norm+wgram"):
         terms["wgram"] = weighted_gram_loss(
             pred,
             target,
@@ -211,8 +215,49 @@ def training_loss(
         total = terms["wgram"]
     elif objective == "mse":
         total = terms["mse"]
+    elif objective == "norm":
+        total = terms["norm"]
+    elif objective == "norm+wgram":
+        total = terms["norm"] + gram_weight * terms["wgram"]
     else:  # "mse+gram_pair"
         total = terms["mse"] + gram_weight * terms["gram_pair"]
     log = {name: float(value.detach()) for name, value in terms.items()}
     log["total"] = float(total.detach())
     return total, log
+
+
+def frame_norm(pred: Tensor, target: Tensor) -> Tensor:
+    """Mean over batch and frames of the un-squared Euclidean norm of each frame's error.
+
+    pred, target: [B, T', D] -> scalar. The protocol scores the same reduction of Euler
+    angles (the norm per frame, then the mean); in raw radians over the scored dims this
+    is the closest smooth objective to the metric. Unlike the MSE, a frame's pull does not
+    grow with its error, so a few near-static windows are not traded for large ones.
+    """
+    _check_frames(pred, target)
+    # sqrt'(0) is infinite: a tiny floor keeps an exact prediction's gradient finite
+    return ((pred - target).square().sum(-1) + 1e-12).sqrt().mean()
+
+
+def geodesic_loss(pred_rot: Tensor, target_rot: Tensor) -> Tensor:
+    """Mean geodesic angle between predicted and true joint rotations (radians).
+
+    pred_rot, target_rot: exponential maps [B, T', J, 3] -> scalar, the mean over batch,
+    frames and joints of ``angle(R~^T R^)``, computed as ``atan2(|sin|, cos)`` from the
+    relative rotation's skew part and trace (smooth where ``acos`` is not: near 0 and pi).
+    A rotation-aware objective: equal angles cost equally whatever the exponential map's
+    coordinates (which stretch near a 2-pi turn, where Euler angles also jump).
+    """
+    if pred_rot.shape != target_rot.shape or pred_rot.shape[-1] != 3:
+        raise ValueError(
+            f"pred_rot and target_rot must both be [..., 3]; got {tuple(pred_rot.shape)} "
+            f"and {tuple(target_rot.shape)}"
+        )
+    from data_tools.rotations import expmap_to_rotmat
+
+    R = expmap_to_rotmat(pred_rot).transpose(-1, -2) @ expmap_to_rotmat(target_rot)
+    cos = (R.diagonal(dim1=-2, dim2=-1).sum(-1) - 1) / 2  # [B, T', J]
+    skew = torch.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0],
+                        R[..., 1, 0] - R[..., 0, 1]], -1) / 2  # fmt: skip
+    sin = (skew.square().sum(-1) + 1e-12).sqrt()
+    return torch.atan2(sin, cos).mean()

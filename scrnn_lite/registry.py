@@ -21,8 +21,8 @@ from .scrnn import SCRNN
 
 REFERENCE: dict[str, type[Predictor]] = {
     cls.name: cls
-    for cls in (SCRNN, baselines.ZeroVelocity, baselines.ResGRU, baselines.ERD,
-                baselines.LSTM3LR, baselines.MHU)
+    for cls in (SCRNN, baselines.ZeroVelocity, baselines.DampedVelocity, baselines.ResGRU,
+                baselines.ERD, baselines.LSTM3LR, baselines.MHU)
 }  # fmt: skip
 FAST: dict[str, type[Predictor]] = {**REFERENCE, FastSCRNN.name: FastSCRNN}
 assert set(REFERENCE) == set(MODELS), "every model name has a class"

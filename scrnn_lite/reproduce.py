@@ -9,7 +9,7 @@ Euler-angle error and MPJPE.
 
 The runs (``study_runs``):
 
-- baselines: ``zero-velocity``, ``erd``, ``lstm3lr``, ``resgru``, ``mhu``;
+- baselines: ``zero-velocity``, ``damped-velocity``, ``erd``, ``lstm3lr``, ``resgru``, ``mhu``;
 - ``scrnn``: SC-RNN with the reading notes' defaults;
 - Table 3's ablations ``scrnn-no-sca``, ``scrnn-no-skeleton-attention``,
   ``scrnn-no-joint-attention``, Table 2's orders ``scrnn-order-id`` and
@@ -29,7 +29,7 @@ its last checkpoint; each run shows a progress bar and ends with one line. Under
 ``torchrun --nproc_per_node N`` every process trains and process 0 scores and writes.
 
 >>> [r.name for r in study_runs(PRESETS["test"], "synthetic")][:3]
-['zero-velocity', 'erd', 'lstm3lr']
+['zero-velocity', 'damped-velocity', 'erd']
 """
 
 from __future__ import annotations
@@ -91,6 +91,12 @@ class Preset:
     long_future: int = 25
     input_noise_ramp: int = 3300  # ERD / LSTM-3LR noisy inputs (item 13)
     windows: tuple[str, ...] = ("srnn8", "srnn256")
+    validation_windows: str = "srnn8"  # the windows of S11 that select the checkpoint
+    # training switches every run of the preset takes (e.g. the objective); empty: none
+    train_changes: Mapping[str, Any] = field(default_factory=dict)
+    # runs that undo one of the preset's readings: (name, model, model changes, train
+    # changes, words); each compares with the run of its model that has the reading
+    reading_runs: tuple[tuple[str, str, Mapping[str, Any], Mapping[str, Any], str], ...] = ()
     # model switches the comparison base adds to the notes' defaults (empty: none)
     base_changes: Mapping[str, Any] = field(default_factory=dict)
     # the optimiser of the optimiser comparison run, with its own settings
@@ -118,6 +124,12 @@ class Preset:
             description=f"{self.description}; here scaled to {iterations} steps",
         )  # fmt: skip
 
+    def with_seed(self, seed: int) -> Preset:
+        """The preset with every run seeded by ``seed`` (a second seed of the study)."""
+        if seed < 0:
+            raise ConfigError(f"--seed {seed}: give a seed >= 0")
+        return dataclasses.replace(self, seed=seed)
+
     def per_process_batch(self, world_size: int) -> int:
         if self.batch_size % world_size:
             raise ConfigError(
@@ -127,6 +139,9 @@ class Preset:
         return self.batch_size // world_size
 
     def train_config(self, data: str, n_future: int, world_size: int = 1) -> TrainConfig:
+        return self._train_config(data, n_future, world_size).replace(**self.train_changes)
+
+    def _train_config(self, data: str, n_future: int, world_size: int) -> TrainConfig:
         return TrainConfig(
             data=data,
             training_subjects=TRAINING_SUBJECTS,
@@ -145,11 +160,12 @@ class Preset:
             checkpoint_every=self.checkpoint_every,
             log_every=self.log_every,
             seed=self.seed,
+            validation_windows=self.validation_windows,
         )
 
     def model(self, name: str, **changes) -> Any:
         own = dict(self.model_changes.get(name, {}))
-        if self.hidden_size is not None and name != "zero-velocity":
+        if self.hidden_size is not None and name not in UNTRAINED:
             own.setdefault("hidden_size", self.hidden_size)
         return model_config(name, n_observed=self.n_observed, **{**own, **changes})
 
@@ -196,6 +212,58 @@ PRESETS: dict[str, Preset] = {
         base_changes={"residual": True},
         other_optimizer=PAPER_SGD,
     ),
+    # the cpu budget with the readings that make the models learn the dynamics (the
+    # study in REPRODUCTION.md, "Models that beat standing still"); the shipped weights'
+    "cpu-metric": Preset(
+        name="cpu-metric",
+        description="hidden 256, batch 32, Adam at 1e-3 halved every 1,500 steps, 3,000 "
+        "steps, clip 5, validation every 250 steps (about 20 minutes of one core for "
+        "SC-RNN, 6 for Res-GRU), with four readings: the residual models start at "
+        "zero-velocity (residual_start = zero), "
+        "the objective is the mean un-squared per-frame norm of the error in raw radians "
+        "over the scored dims (objective = norm, loss_space = raw, loss_dims = scored), "
+        "no gram term, and checkpoints are selected on S11's 256 windows",
+        hidden_size=256,
+        batch_size=32,
+        optimizer="adam",
+        learning_rate=1e-3,
+        lr_decay=0.5,
+        lr_decay_every=1500,
+        iterations=3000,
+        grad_clip=5.0,
+        validate_every=250,
+        checkpoint_every=250,
+        input_noise_ramp=600,
+        validation_windows="srnn256",
+        base_changes={"residual": True, "residual_start": "zero"},
+        model_changes={"resgru": {"residual_start": "zero"}},
+        train_changes={"objective": "norm", "loss_space": "raw", "loss_dims": "scored"},
+        reading_runs=(
+            (
+                "resgru-default-start",
+                "resgru",
+                {"residual_start": "default"},
+                {},
+                "residual_start = default",
+            ),
+            (
+                "scrnn-default-start",
+                "scrnn",
+                {"residual_start": "default"},
+                {},
+                "residual_start = default",
+            ),
+            (
+                "scrnn-velocity-gram",
+                "scrnn",
+                {},
+                {"objective": "norm+wgram", "gram_on": "velocities", "gram_weight": 0.01},
+                "objective = norm+wgram, gram_on = velocities, gram_weight = 0.01",
+            ),
+            ("scrnn-geodesic", "scrnn", {}, {"objective": "geodesic"}, "objective = geodesic"),
+        ),
+        other_optimizer=PAPER_SGD,
+    ),
     # seconds per run, for the tests: tiny models on synthetic motion
     "test": Preset(
         name="test",
@@ -218,7 +286,17 @@ PRESETS: dict[str, Preset] = {
         model_changes={"erd": {"erd_encoder_sizes": (8,), "erd_decoder_sizes": (8,)}},
     ),
 }
-CORE = ("zero-velocity", "resgru", "scrnn", "scrnn-residual", "scrnn-left3x3", "scrnn-no-sca")
+CORE = (
+    "zero-velocity",
+    "damped-velocity",
+    "resgru",
+    "scrnn",
+    "scrnn-residual",
+    "scrnn-base",
+    "scrnn-left3x3",
+    "scrnn-no-sca",
+)
+UNTRAINED = ("zero-velocity", "damped-velocity")  # the predictors with nothing to train
 
 
 def preset(name: str) -> Preset:
@@ -254,7 +332,7 @@ class StudyRun:
 
     @property
     def horizons_ms(self) -> tuple[int, ...]:
-        if self.run.model.model == "zero-velocity":
+        if self.run.model.model in UNTRAINED:
             return protocol.HORIZONS_MS
         from .evaluate import model_horizons
 
@@ -263,6 +341,7 @@ class StudyRun:
 
 _BASELINES = (  # name, row, Table 3 row, Table 4 method
     ("zero-velocity", "zero-velocity", None, None),
+    ("damped-velocity", "damped velocity", None, None),
     ("erd", "ERD", "ERD [18]", "ERD"),
     ("lstm3lr", "LSTM-3LR", "LSTM-3LR [18]", "LSTM-3LR"),
     ("resgru", "Res-GRU", "Res-GRU [1]", "Res-GRU"),
@@ -369,6 +448,13 @@ def comparison_runs(p: Preset, short: TrainConfig) -> list[StudyRun]:
     runs.append(one("scrnn-mse", "SC-RNN (objective = mse)", "reading",
                     "objective = mse (no weighted gram term)",
                     train=short.replace(objective="mse")))  # fmt: skip
+    runs += [
+        StudyRun(name, f"{'SC-RNN' if model == 'scrnn' else 'Res-GRU'} ({words})",
+                 RunConfig(base.replace(**mc) if model == "scrnn" else p.model(model, **mc),
+                           short.replace(**tc)),
+                 "reading", words, compares_with=b if model == "scrnn" else model)
+        for name, model, mc, tc, words in p.reading_runs
+    ]  # fmt: skip
     other = dict(p.other_optimizer)
     opt = other["optimizer"]
     words = _changes_text(other)
@@ -395,9 +481,9 @@ def select(runs: list[StudyRun], only: Iterable[str] | None) -> list[StudyRun]:
     if not only:
         return runs
     names = set()
-    for n in only:
-        names |= set(CORE) if n == "core" else {n}
     known = {r.name for r in runs}
+    for n in only:  # a preset's core: the core runs it has (its base is one of them)
+        names |= set(CORE) & known if n == "core" else {n}
     unknown = sorted(names - known)
     if unknown:
         raise ConfigError(
@@ -483,6 +569,8 @@ def command(p: Preset, out: Path, name: str, data: str, world_size: int) -> str:
     args = ["reproduce", "--preset", p.name, "--out", str(out), "--only", name, "--data", data]
     if p.scaled_from is not None:
         args += ["--iterations", str(p.iterations)]
+    if p.seed:
+        args += ["--seed", str(p.seed)]
     return shlex.join(launch + args)
 
 
@@ -627,7 +715,7 @@ class Study:
         self, sr: StudyRun, train_s: float, resumed_at: int, scored: dict, score_s: float
     ) -> dict:
         t = sr.run.train
-        trained = sr.run.model.model != "zero-velocity"
+        trained = sr.run.model.model not in UNTRAINED
         steps = t.iterations if trained else 0
         curve = _validation_curve(self.out / sr.name)
         best = min(curve, key=lambda x: x[1]) if curve else None
@@ -803,7 +891,9 @@ def _job(p: Preset, out: str, data: str, name: str, head: str,
          threads: int) -> tuple[str, str | None, list[str]]:  # fmt: skip
     """One run of the study in a process of its own; returns (name, why it stopped or None,
     the lines it would have printed)."""
-    torch.set_num_threads(threads)
+    from . import threads as thread_policy
+
+    thread_policy.install(thread_policy.ThreadPolicy(threads, "reproduce --jobs: its share"))
     lines: list[str] = []
     study = Study(p, out, data, progress=False, say=lines.append)
     return name, study.run_one(next(r for r in study.runs if r.name == name), head), lines
@@ -825,7 +915,7 @@ def _steps_done(run_dir: Path) -> int:
 
 
 def _steps_to_train(sr: StudyRun) -> int:
-    return 0 if sr.run.model.model == "zero-velocity" else sr.run.train.iterations
+    return 0 if sr.run.model.model in UNTRAINED else sr.run.train.iterations
 
 
 def run_parallel(study: Study, only, jobs: int) -> dict:
@@ -900,6 +990,7 @@ def reproduce(
     say=print,
     iterations: int | None = None,
     jobs: int = 1,
+    seed: int | None = None,
 ) -> dict:
     """Run the study (``only``: some of its runs) into ``out``; returns the failed runs.
     ``iterations`` scales the preset's budget (and its schedule) to that many steps;
@@ -914,6 +1005,7 @@ def reproduce(
     try:
         p = preset(preset_name)
         p = p.scaled(iterations) if iterations is not None else p
+        p = p.with_seed(seed) if seed is not None else p
         study = Study(p, out, data, dataset=dataset, progress=progress, say=say)
         if jobs > 1:
             return run_parallel(study, only, jobs)

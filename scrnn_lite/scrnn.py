@@ -115,6 +115,9 @@ class SCRNN(Predictor):
         self.order = joint_order(c.joint_order, K)  # Omega, 0-based
         self.visits = visit_readout_index(self.order, K, c.revisit_readout)
         self.gate = SpatialConfidenceGate(d, c.rho, c.rho_learnable)
+        # residual_start "zero" (item 4b): s [d] scales Eq. 21's increment and starts at
+        # 0, so a fresh model predicts zero-velocity and learns how far to move each dim
+        self.increment_scale = nn.Parameter(torch.zeros(d)) if c.residual_start == "zero" else None
 
     # --- the encoder (item 4) --------------------------------------------------------
 
@@ -165,9 +168,12 @@ class SCRNN(Predictor):
     def output(self, x_prev, h, p, gamma, h_joint, last_observed) -> torch.Tensor:
         """Eq. 21: ``x~_n = (1/2)(p_n + gamma * h^joint)``; ``+ x~_{n-1}`` under
         ``residual`` (item 4); the state term is a second read-out under
-        "readout_split"; constant dims are held at their last observed value."""
+        "readout_split"; constant dims are held at their last observed value. Under
+        ``residual_start = "zero"`` the increment is ``s * (21)``, ``s`` [d] from 0."""
         state_term = p if self.readout_out is None else self.readout_out(h)
         x_n = 0.5 * (state_term + gamma * h_joint)  # (21)
+        if self.increment_scale is not None:
+            x_n = self.increment_scale * x_n
         if self.config.residual:
             x_n = x_prev + x_n
         return self.mapping.hold_constant(x_n, last_observed)

@@ -38,6 +38,8 @@ from data_tools.dataset import synthetic_dataset
 from data_tools.errors import DataError
 from data_tools.h36m import H36MDataset, RecordingSet
 
+from . import threads
+
 DATA_ENV = "SCRNN_DATA"
 PASS_MARK = "\u2713"  # check mark
 FAIL_MARK = "\u2717"  # ballot x
@@ -83,7 +85,9 @@ def setup(seed: int = 0, *, precision: int = 4) -> None:
     random.seed(seed)
     np.random.seed(seed)
     torch.manual_seed(seed)
-    torch.set_num_threads(1)
+    # one thread: the same sums in the same order on every run, and no spinning against
+    # a second kernel or a training beside the notebook
+    threads.install(threads.ThreadPolicy(1, "the notebooks' setup()"))
     torch.set_printoptions(precision=precision, sci_mode=False)
     np.set_printoptions(precision=precision, suppress=True, linewidth=100)
     _matplotlib_defaults()

@@ -10,7 +10,8 @@ A run folder holds ``config.json``, ``meta.json`` (seed, versions, device, threa
 ``log.jsonl`` (one JSON object per logged step or validation), ``metrics.json`` (the
 last validation), ``last.pt`` and ``best.pt`` (lowest validation error) and
 ``loss.png``. ``train(..., resume=True)`` continues a run exactly where its last
-checkpoint left it: model, optimiser, step, and the random streams.
+checkpoint left it: model, optimiser, step, and the random streams (bit for bit under a
+fixed thread count; ``scrnn_lite.threads``).
 
 Under ``torchrun --nproc_per_node N`` the same call trains data-parallel
 (DistributedDataParallel; gloo on CPU, nccl on GPU): each process draws its own batches
@@ -38,7 +39,7 @@ from data_tools.errors import DataError
 from data_tools.normalization import NormStats, compute_stats
 from data_tools.protocol import load_windows
 
-from . import __version__
+from . import __version__, threads
 from .checkpoint import (
     BEST,
     LAST,
@@ -51,7 +52,7 @@ from .checkpoint import (
 from .config import RESUMABLE_KEYS, RunConfig, objective_of
 from .errors import ConfigError, RunFileWarning, TrainingStopped
 from .evaluate import ModelPredictor, evaluate, model_horizons
-from .losses import training_loss
+from .losses import geodesic_loss, training_loss, weighted_gram_loss
 from .outputs import TMP_PREFIX, append_line, atomic_output, check_output_folder, write_text
 from .registry import build_model, is_trainable
 
@@ -206,19 +207,49 @@ def train_step(model, observed, future, objective, optimizer, grad_clip=None, te
     return terms
 
 
+SCORED_FROM = 6  # dims 0-5 (the root's translation and rotation) are zeroed when scoring
+
+
+def objective_columns(loss_columns: torch.Tensor, loss_dims: str) -> torch.Tensor:
+    """The dims the objective compares: the model's loss columns, or (``"scored"``) only
+    those the protocol scores."""
+    if loss_dims == "scored":
+        return loss_columns[loss_columns >= SCORED_FROM]
+    return loss_columns
+
+
 def make_objective(run: RunConfig, loss_columns: torch.Tensor, stats: NormStats):
     """The training objective of ``run`` (item 10) as ``objective(pred, future) -> (loss,
-    terms)`` on normalised frames [B, T', 99]: the model's loss columns only, in normalised
-    or raw units (``loss_space``)."""
+    terms)`` on normalised frames [B, T', 99]: the model's loss columns (or the scored ones
+    among them, ``loss_dims``), in normalised or raw units (``loss_space``). Under
+    ``gram_on = "velocities"`` the weighted gram compares frame-to-frame differences.
+    "geodesic" compares the rotations of joints 1-31 (raw exponential maps) by angle."""
     cfg, name = run.train, objective_of(run)
     weight = cfg.mhu_gram_weight if name == "mse+gram_pair" else cfg.effective_gram_weight
+    cols = objective_columns(loss_columns, cfg.loss_dims)
+    std_all, mean_all = torch.as_tensor(stats.std), torch.as_tensor(stats.mean)
+
+    def raw(x: torch.Tensor, c) -> torch.Tensor:
+        return x * std_all[c].to(x) + mean_all[c].to(x)
+
+    if name == "geodesic":
+        joints = torch.arange(SCORED_FROM, 99)  # joints 1..31, three dims each
+
+        def geodesic(pred: torch.Tensor, future: torch.Tensor):
+            B, n = pred.shape[:2]
+            p = raw(pred[..., joints], joints).reshape(B, n, -1, 3)
+            t = raw(future[..., joints], joints).reshape(B, n, -1, 3)
+            loss = geodesic_loss(p, t)
+            return loss, {"geodesic": float(loss.detach()), "total": float(loss.detach())}
+
+        return geodesic
 
     def objective(pred: torch.Tensor, future: torch.Tensor):
-        p, t = pred[..., loss_columns], future[..., loss_columns]
+        p, t = pred[..., cols], future[..., cols]
         if cfg.loss_space == "raw":
-            std = torch.as_tensor(stats.std, dtype=p.dtype, device=p.device)[loss_columns]
-            mean = torch.as_tensor(stats.mean, dtype=p.dtype, device=p.device)[loss_columns]
-            p, t = p * std + mean, t * std + mean
+            p, t = raw(p, cols), raw(t, cols)
+        if cfg.gram_on == "velocities" and "wgram" in name:
+            return _with_velocity_gram(p, t, name, weight, cfg, run.model.n_observed)
         return training_loss(
             p, t, objective=name, gram_weight=weight, gram_rbf_tau=cfg.gram_rbf_tau,
             gram_norm=cfg.gram_norm, n_observed=run.model.n_observed,
@@ -226,6 +257,19 @@ def make_objective(run: RunConfig, loss_columns: torch.Tensor, stats: NormStats)
         )  # fmt: skip
 
     return objective
+
+
+def _with_velocity_gram(p, t, name, weight, cfg, n_observed):
+    """The objective's frame term on the frames, its weighted gram on the velocities
+    ``x_{t'+1} - x_{t'}`` [B, T'-1, D] (the motion, not the pose it happens around)."""
+    frame_term = name.split("+")[0]  # "mse" or "norm"
+    loss, terms = training_loss(p, t, objective=frame_term)
+    gram = weighted_gram_loss(p.diff(dim=1), t.diff(dim=1), tau=cfg.gram_rbf_tau,
+                              norm=cfg.gram_norm, n_observed=n_observed,
+                              weights_from=cfg.gram_weights_from)  # fmt: skip
+    total = loss + weight * gram
+    terms.update(wgram=float(gram.detach()), total=float(total.detach()))
+    return total, terms
 
 
 def input_noise_std(step: int, model_cfg, train_cfg) -> float:
@@ -528,6 +572,7 @@ class Trainer:
 
     def train_step(self) -> dict:
         cfg = self.cfg
+        threads.tick()
         batch = torch.as_tensor(
             self.data.sample(self.np_rng, cfg.batch_size, self.length), device=self.device
         )
@@ -623,6 +668,7 @@ class Trainer:
             "python": platform.python_version(),
             "device": str(self.device),
             "threads": torch.get_num_threads(),
+            "thread_policy": threads.installed().name if threads.installed() else "torch's",
             "world_size": self.dist.world_size,
             "objective": objective_of(self.run_cfg),
             "parameters": sum(p.numel() for p in self.model.parameters()),
@@ -706,7 +752,8 @@ class Trainer:
                 if self.dist.is_main and (self.step % cfg.log_every == 0 or self.step == 1):
                     self._log({"step": self.step, "loss": out["total"], **{
                         k: v for k, v in out.items() if k != "total"},
-                        "elapsed_s": round(time.perf_counter() - t0, 3)})  # fmt: skip
+                        "elapsed_s": round(time.perf_counter() - t0, 3),
+                        "threads": torch.get_num_threads()})  # fmt: skip
                 done = self.step == cfg.iterations
                 if self.step % cfg.validate_every == 0 or done:
                     improved = self.validate()

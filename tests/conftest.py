@@ -20,7 +20,9 @@ def one_thread():
 
     before = torch.get_num_threads()
     torch.set_num_threads(1)
-    yield
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("SCRNN_THREADS", "1")  # the commands run in-process keep it too
+        yield
     torch.set_num_threads(before)
 
 

@@ -53,7 +53,8 @@ def _frames(batch: int, n: int, seed: int, dtype=torch.float32) -> torch.Tensor:
 
 def _build(name: str, seed: int = 0, dtype=torch.float32, used_dims=None, **overrides):
     """A model with small sizes and weights drawn from ``seed`` (global RNG left as is)."""
-    sizes = {} if name == "zero-velocity" else {"hidden_size": H, **RECURRENT_SMALL[name]}
+    untrained = ("zero-velocity", "damped-velocity")
+    sizes = {} if name in untrained else {"hidden_size": H, **RECURRENT_SMALL[name]}
     cfg = model_config(name, n_observed=T, **{**sizes, **overrides})
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
@@ -465,3 +466,14 @@ def test_a_few_adam_steps_reduce_the_mse(name):
         value.backward()
         opt.step()
     assert loss().item() < 0.7 * first
+
+
+def test_damped_velocity_model_is_the_protocol_predictor():
+    """The model (normalised frames, torch) and the protocol's numpy predictor (raw
+    frames) give the same future: the rule is linear, so normalising commutes with it."""
+    from data_tools import protocol
+
+    observed = _frames(B, T, seed=4).double()
+    ours = _build("damped-velocity", dtype=torch.float64)(observed, 7)
+    theirs = protocol.damped_velocity(observed.numpy(), 7)
+    np.testing.assert_allclose(ours.numpy(), theirs, atol=1e-12, rtol=0)

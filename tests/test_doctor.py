@@ -26,7 +26,8 @@ from scrnn_lite import doctor
 from scrnn_lite.cli import main
 
 REPO = Path(__file__).resolve().parent.parent
-NAMES = ["python", "packages", "torch", "model", "compiler", "widgets", "kernel", "cache", "data"]
+NAMES = ["python", "packages", "torch", "threads", "model", "compiler", "widgets", "kernel",
+         "cache", "data"]  # fmt: skip
 
 
 @pytest.fixture(autouse=True)
@@ -485,3 +486,21 @@ def test_long_lines_are_wrapped_for_a_terminal():
     assert len(lines) > 2 and all(len(line) <= 100 for line in lines)
     assert lines[0].startswith("  FAIL  data      word")
     assert all(line.startswith(" " * 18) for line in lines[1:])
+
+
+def test_threads_check_names_the_policy(monkeypatch):
+    monkeypatch.delenv("SCRNN_THREADS", raising=False)
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+    monkeypatch.delenv("OMP_WAIT_POLICY", raising=False)
+    c = doctor.check_threads()
+    assert c.status == "ok" and "adaptive" in c.summary and c.details["policy"] == "adaptive"
+    monkeypatch.setenv("SCRNN_THREADS", "1")
+    c = doctor.check_threads()
+    assert "fixed by SCRNN_THREADS" in c.summary and c.details["policy"] == "fixed 1"
+    monkeypatch.setenv("SCRNN_THREADS", "lots")
+    c = doctor.check_threads()
+    assert c.status == "fail" and "SCRNN_THREADS" in c.summary
+    monkeypatch.delenv("SCRNN_THREADS")
+    monkeypatch.setenv("OMP_WAIT_POLICY", "active")
+    c = doctor.check_threads()
+    assert c.status == "warn" and c.fix == "Unset OMP_WAIT_POLICY."

@@ -371,7 +371,7 @@ def test_gradcheck_weighted_gram_loss():
 
 
 def test_objectives_combine_the_documented_terms():
-    assert OBJECTIVES == ("mse+wgram", "wgram", "mse", "mse+gram_pair")
+    assert OBJECTIVES == ("mse+wgram", "wgram", "mse", "mse+gram_pair", "norm", "norm+wgram")
     pred = _smooth_frames(3, 10, 51, seed=21)
     target = _smooth_frames(3, 10, 51, seed=22)
     options = dict(gram_rbf_tau=1.5, gram_norm="T_future", n_observed=50)

@@ -181,6 +181,7 @@ SWITCHES = [
     {"joint_set": "varying21", "joint_order": "id"},
     {"hidden_reading": "literal", "residual": True, "encoder": "separate"},
     {"ablation": "no-sca", "no_sca_reading": "uniform_attention", "q0_policy": "carry"},
+    {"residual": True, "residual_start": "zero"},
 ]
 
 

@@ -71,6 +71,7 @@ def test_the_study_has_every_run_the_issue_lists():
     names = set(runs_by_name("paper"))
     assert names == {
         "zero-velocity",
+        "damped-velocity",
         "erd",
         "lstm3lr",
         "resgru",
@@ -91,7 +92,7 @@ def test_the_study_has_every_run_the_issue_lists():
     }
     # under Adam the optimiser comparison is the paper's SGD
     assert "scrnn-sgd" in runs_by_name("cpu") and "scrnn-adam" not in runs_by_name("cpu")
-    assert set(CORE) <= names
+    assert set(CORE) - {"scrnn-base"} <= names  # the base of a preset with base changes
 
 
 def test_the_paper_preset_is_sec_4_2_with_the_notes_defaults():
@@ -145,14 +146,16 @@ def test_every_run_of_the_tiny_preset_builds(synthetic):
     for sr in study_runs(PRESETS["test"], "synthetic"):
         model = build_model(sr.run.model, used)
         assert sr.run.model.n_observed == 10, sr.name
-        assert (sum(p.numel() for p in model.parameters()) > 0) == (sr.name != "zero-velocity")
+        untrained = sr.name in ("zero-velocity", "damped-velocity")
+        assert (sum(p.numel() for p in model.parameters()) > 0) == (not untrained)
 
 
 def test_only_selects_in_study_order_and_names_unknown_runs():
     runs = study_runs(PRESETS["test"], "synthetic")
     assert [r.name for r in select(runs, ["scrnn", "zero-velocity"])] == ["zero-velocity", "scrnn"]
     core = [r.name for r in select(runs, ["core"])]
-    assert sorted(core) == sorted(CORE) and core == [r.name for r in runs if r.name in CORE]
+    present = set(CORE) - {"scrnn-base"}  # the test preset's base is scrnn-residual
+    assert sorted(core) == sorted(present) and core == [r.name for r in runs if r.name in CORE]
     with pytest.raises(Exception, match=r"unknown run\(s\) \['scrnn-foo'\]"):
         select(runs, ["scrnn-foo"])
 

@@ -289,6 +289,8 @@ class FastSCRNN(SCRNN):
             gamma = torch.exp(-g.rho * (f_h - f_m) ** 2)
             state_term = p if self.readout_out is None else self._readout(self.readout_out, h)
             x_n = 0.5 * (state_term + gamma * h_joint)
+            if self.increment_scale is not None:
+                x_n = self.increment_scale * x_n
             if c.residual:
                 x_n = x_prev + x_n
             x_n = self.mapping.hold_constant(x_n, last_observed)
