@@ -34,7 +34,7 @@ from .attention import SkeletonAttention
 from .cells import GRUCell, SAGRUCell, encode_observed
 from .config import ModelConfig
 from .errors import ConfigError
-from .predictor import AttentionRecord, Predictor, next_input
+from .predictor import AttentionRecord, Predictor, drift, next_input
 
 # --- zero velocity ----------------------------------------------------------------------
 
@@ -106,16 +106,20 @@ class _Seq2Seq(Predictor):
         _, state = self.core(F[:, :-1], None)  # encoder over x_1 .. x_{T-1}
         inputs = torch.cat([F[:, -1:], teacher[:, : horizon - 1]], 1)  # [B, T', d]
         y, _ = self.core(inputs, state)  # [B, T', d], all steps in one call
+        d = drift(self.config, F, horizon)  # [B, T', d] or None
+        y = y if d is None else y + d
         return self.mapping.hold_constant(self._predict(y, inputs), F[:, -1:]), None
 
     def roll_out(self, F, horizon: int, teacher=None) -> torch.Tensor:
         """The decoder step by step: [B, T, d] -> [B, horizon, d]."""
         _, state = self.core(F[:, :-1], None)  # encoder over x_1 .. x_{T-1}
         x_prev = F[:, -1]  # x~_0 = x_T
+        d = drift(self.config, F, horizon)  # [B, horizon, d] or None
         outputs = []
         for n in range(horizon):
             y, state = self.core(x_prev[:, None], state)  # [B, 1, d]
-            x_n = self.mapping.hold_constant(self._predict(y[:, 0], x_prev), F[:, -1])
+            y = y[:, 0] if d is None else y[:, 0] + d[:, n]
+            x_n = self.mapping.hold_constant(self._predict(y, x_prev), F[:, -1])
             outputs.append(x_n)
             x_prev = next_input(x_n, teacher, n)
         return torch.stack(outputs, dim=1)  # [B, horizon, d]
@@ -148,7 +152,7 @@ class ResGRU(_Seq2Seq):
         self.H = config.hidden_size
         self.gru = nn.GRU(self.d, self.H, batch_first=True)  # tied: encoder and decoder
         self.readout = nn.Linear(self.H, self.d)  # W, b
-        if config.residual_start == "zero":  # x~_n = x~_{n-1} at step 0: zero-velocity
+        if config.residual_start != "default":  # the increment is 0 at step 0
             nn.init.zeros_(self.readout.weight)
             nn.init.zeros_(self.readout.bias)
 

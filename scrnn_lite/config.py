@@ -186,10 +186,11 @@ class ModelConfig(_Serializable):
     skel_context_in_candidate: bool = False
     decoder_feed: Literal["prediction", "ground_truth"] = "prediction"
     residual: bool = False
-    # where a residual model starts (item 4b): "default" (torch's init), or "zero": its
+    # where a residual model starts (item 14): "default" (torch's init); "zero": its
     # increment is exactly 0 at step 0, so a fresh model predicts zero-velocity (Res-GRU:
-    # a zero read-out; SC-RNN: Eq. 21's term times a per-dim scale that starts at 0)
-    residual_start: Literal["default", "zero"] = "default"
+    # a zero read-out; SC-RNN: Eq. 21's term times a per-dim scale that starts at 0);
+    # "damped": the same, plus damping^n (x_T - x_{T-1}), so it starts as damped velocity
+    residual_start: Literal["default", "zero", "damped"] = "default"
     # --- item 5: joint attention (Eq. 13-14)
     joint_pool: Literal["sum", "mean"] = "sum"
     joint_attn_dim: int = 3
@@ -216,7 +217,8 @@ class ModelConfig(_Serializable):
     erd_encoder_sizes: tuple[int, ...] = (500, 500)
     erd_decoder_sizes: tuple[int, ...] = (500, 100)
     input_noise_std: float = 0.0  # ERD / LSTM-3LR noisy-input training (max std)
-    damping: float = 0.5  # damped velocity: x_n = x_{n-1} + damping^n (x_T - x_{T-1})
+    # damped velocity, and residual_start "damped": x_n = x_{n-1} + damping^n (x_T - x_{T-1})
+    damping: float = 0.5
 
     _ranges: ClassVar[dict[str, Range]] = {
         "n_observed": Range(2), "hidden_size": Range(1), "skel_attn_dim": Range(1),
@@ -228,13 +230,13 @@ class ModelConfig(_Serializable):
 
     def __post_init__(self):
         self._check()
-        if self.residual_start == "zero" and not (
+        if self.residual_start != "default" and not (
             self.residual and self.model in ("scrnn", "resgru")
         ):
             raise ConfigError(
-                "residual_start 'zero' starts a residual model at zero-velocity: it needs "
-                f"residual = true and model scrnn or resgru (got residual = {self.residual}, "
-                f"model {self.model!r})"
+                f"residual_start {self.residual_start!r} starts a residual model at zero or "
+                "damped velocity: it needs residual = true and model scrnn or resgru (got "
+                f"residual = {self.residual}, model {self.model!r})"
             )
         if self.model == "scrnn" and self.joint_set == "all_varying":
             raise ConfigError("joint_set 'all_varying' has no joints; SC-RNN needs a joint set")

@@ -108,6 +108,16 @@ class Predictor(nn.Module):
             )
 
 
+def drift(config: ModelConfig, F: torch.Tensor, horizon: int) -> torch.Tensor | None:
+    """``damping^n (x_T - x_{T-1})`` [B, horizon, d] for n = 1..horizon, the damped
+    velocity a model under ``residual_start = "damped"`` adds to its increment (None
+    otherwise): a fresh model then predicts damped velocity, and learns the difference."""
+    if config.residual_start != "damped":
+        return None
+    n = torch.arange(1, horizon + 1, dtype=F.dtype, device=F.device)
+    return (config.damping**n)[None, :, None] * (F[:, -1] - F[:, -2])[:, None]
+
+
 def next_input(x_n: torch.Tensor, teacher: torch.Tensor | None, n: int) -> torch.Tensor:
     """``x~_n``, the input of decoding step n + 1: the prediction, or the teacher's frame
     ``x^_n`` (0-based ``teacher[:, n]``) when teacher forcing; the last step's input is

@@ -261,7 +261,23 @@ PRESETS: dict[str, Preset] = {
                 "objective = norm+wgram, gram_on = velocities, gram_weight = 0.01",
             ),
             ("scrnn-geodesic", "scrnn", {}, {"objective": "geodesic"}, "objective = geodesic"),
-        ),
+            ("resgru-geodesic", "resgru", {}, {"objective": "geodesic"}, "objective = geodesic"),
+            # a start one step further: damped velocity instead of standing still
+            (
+                "resgru-damped-start",
+                "resgru",
+                {"residual_start": "damped"},
+                {},
+                "residual_start = damped",
+            ),
+            (
+                "scrnn-damped-start",
+                "scrnn",
+                {"residual_start": "damped"},
+                {},
+                "residual_start = damped",
+            ),
+        ),  # fmt: skip
         other_optimizer=PAPER_SGD,
     ),
     # seconds per run, for the tests: tiny models on synthetic motion

@@ -50,7 +50,7 @@ from .cells import (
 )
 from .config import ModelConfig
 from .errors import ConfigError
-from .predictor import AttentionRecord, Predictor, next_input
+from .predictor import AttentionRecord, Predictor, drift, next_input
 
 
 class PoseReadout(nn.Module):
@@ -115,9 +115,11 @@ class SCRNN(Predictor):
         self.order = joint_order(c.joint_order, K)  # Omega, 0-based
         self.visits = visit_readout_index(self.order, K, c.revisit_readout)
         self.gate = SpatialConfidenceGate(d, c.rho, c.rho_learnable)
-        # residual_start "zero" (item 4b): s [d] scales Eq. 21's increment and starts at
-        # 0, so a fresh model predicts zero-velocity and learns how far to move each dim
-        self.increment_scale = nn.Parameter(torch.zeros(d)) if c.residual_start == "zero" else None
+        # residual_start "zero" / "damped" (item 14): s [d] scales Eq. 21's increment and
+        # starts at 0, so a fresh model predicts zero (or damped) velocity
+        self.increment_scale = (
+            None if c.residual_start == "default" else nn.Parameter(torch.zeros(d))
+        )
 
     # --- the encoder (item 4) --------------------------------------------------------
 
@@ -150,7 +152,7 @@ class SCRNN(Predictor):
             states = self.spatial_gru(M, O, self.initial_walk_state(Q_S), self.order)  # (17)-(20)
             h_joint = h_joint_of(states, self.visits)  # [B, d]                  (21)
             gamma = self.gate(h_joint, p)  # [B, d]                              (22)
-            x_n = self.output(x, h, p, gamma, h_joint, F[:, -1])  # [B, d]       (21)
+            x_n = self.output(x, h, p, gamma, h_joint, F, n)  # [B, d]            (21)
             Q_S = states[-1]
             poses.append(x_n)
             if record is not None:
@@ -165,15 +167,20 @@ class SCRNN(Predictor):
         ``q0_policy = "carry"`` (item 8; zeros at the first step)."""
         return Q_S if self.config.q0_policy == "carry" else torch.zeros_like(Q_S)
 
-    def output(self, x_prev, h, p, gamma, h_joint, last_observed) -> torch.Tensor:
+    def output(self, x_prev, h, p, gamma, h_joint, F, n: int) -> torch.Tensor:
         """Eq. 21: ``x~_n = (1/2)(p_n + gamma * h^joint)``; ``+ x~_{n-1}`` under
         ``residual`` (item 4); the state term is a second read-out under
-        "readout_split"; constant dims are held at their last observed value. Under
-        ``residual_start = "zero"`` the increment is ``s * (21)``, ``s`` [d] from 0."""
+        "readout_split"; constant dims are held at their last observed value (of ``F``
+        [B, T, d]). Under ``residual_start`` "zero" or "damped" the increment is
+        ``s * (21)``, ``s`` [d] from 0, and "damped" adds ``damping^n (x_T - x_{T-1})``
+        (step ``n`` counted from 0 here)."""
         state_term = p if self.readout_out is None else self.readout_out(h)
         x_n = 0.5 * (state_term + gamma * h_joint)  # (21)
         if self.increment_scale is not None:
             x_n = self.increment_scale * x_n
+        damped = drift(self.config, F, n + 1)  # [B, n + 1, d] or None
+        if damped is not None:
+            x_n = x_n + damped[:, n]
         if self.config.residual:
             x_n = x_prev + x_n
-        return self.mapping.hold_constant(x_n, last_observed)
+        return self.mapping.hold_constant(x_n, F[:, -1])

@@ -46,6 +46,38 @@ def test_a_fresh_model_predicts_zero_velocity(name, switches, fast):
     assert (default(x, 12) - x[:, -1:]).abs().max() > 1e-3
 
 
+@pytest.mark.parametrize("fast", [True, False])
+@pytest.mark.parametrize("name, switches", [("resgru", {}), ("scrnn", {"residual": True})])
+def test_a_fresh_damped_start_predicts_damped_velocity(name, switches, fast):
+    """residual_start "damped": the fresh model is the damped-velocity baseline in the
+    dims it predicts (the others it holds at the last frame, as zero-velocity does)."""
+    torch.manual_seed(0)
+    cfg = model_config(name, hidden_size=16, residual_start="damped", damping=0.6, **switches)
+    model = build_model(cfg, fast=fast).double()
+    x = _observed()
+    baseline = build_model(model_config("damped-velocity", damping=0.6))
+    moving = model.mapping.loss_columns
+    held = torch.ones(99, dtype=torch.bool)
+    held[moving] = False
+    y = model(x, 9)
+    torch.testing.assert_close(y[..., moving], baseline(x, 9)[..., moving], atol=1e-12, rtol=0)
+    torch.testing.assert_close(y[..., held], x[:, -1:, held].expand(-1, 9, -1), atol=0, rtol=0)
+
+
+def test_damped_start_under_teacher_forcing():
+    """Fed the true frames, a fresh damped-start Res-GRU adds the same drift to each."""
+    cfg = model_config("resgru", hidden_size=16, residual_start="damped",
+                       decoder_feed="ground_truth")  # fmt: skip
+    model = build_model(cfg).double()
+    x, teacher = _observed(), _observed(seed=5)[:, :9]
+    y = model(x, 9, teacher)
+    moving = model.mapping.loss_columns
+    v = (x[:, -1] - x[:, -2])[:, None, moving]
+    previous = torch.cat([x[:, -1:], teacher[:, :8]], 1)[..., moving]
+    drift = (0.5 ** torch.arange(1, 10, dtype=x.dtype))[None, :, None] * v
+    torch.testing.assert_close(y[..., moving], previous + drift, atol=1e-12, rtol=0)
+
+
 def test_zero_start_still_learns():
     """The start is a point, not a trap: one step of gradient moves the prediction."""
     torch.manual_seed(0)

@@ -182,6 +182,7 @@ SWITCHES = [
     {"hidden_reading": "literal", "residual": True, "encoder": "separate"},
     {"ablation": "no-sca", "no_sca_reading": "uniform_attention", "q0_policy": "carry"},
     {"residual": True, "residual_start": "zero"},
+    {"residual": True, "residual_start": "damped", "damping": 0.7},
 ]
 
 

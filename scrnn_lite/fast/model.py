@@ -31,7 +31,7 @@ from ..attention import JointAttention, SkeletonAttention, uniform_context
 from ..cells import SAGRUCell
 from ..config import ModelConfig
 from ..errors import ConfigError
-from ..predictor import AttentionRecord, next_input
+from ..predictor import AttentionRecord, drift, next_input
 from ..scrnn import SCRNN, PoseReadout
 from . import spatial
 from .walk import SharedWeight
@@ -231,6 +231,7 @@ class FastSCRNN(SCRNN):
         Q_carry = None
         x_prev = F[:, -1]  # x~_0 = x_T
         last_observed = F[:, -1]
+        damped = drift(c, F, horizon)  # [B, horizon, d] or None (residual_start "damped")
         outputs = []
         readout = self.readout_matrix.to(F.dtype)  # [K, S], cast once, not per frame
         W_state = SharedWeight(sc.W_state)
@@ -291,6 +292,8 @@ class FastSCRNN(SCRNN):
             x_n = 0.5 * (state_term + gamma * h_joint)
             if self.increment_scale is not None:
                 x_n = self.increment_scale * x_n
+            if damped is not None:
+                x_n = x_n + damped[:, n]
             if c.residual:
                 x_n = x_prev + x_n
             x_n = self.mapping.hold_constant(x_n, last_observed)
