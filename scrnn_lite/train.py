@@ -24,8 +24,11 @@ import json
 import math
 import os
 import platform
+import shlex
+import socket
 import time
 import warnings
+import weakref
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -355,43 +358,100 @@ def check_fresh_folder(run_dir: Path, overwrite: bool = False) -> None:
 class RunLock:
     """``run_dir/.scrnn-lock`` while a run writes into its folder: a second training into
     the same folder is refused; a lock whose process is gone (a kill) is taken over, and
-    the temporary files that process left are removed."""
+    the temporary files that process left are removed.
+
+    The lock holds the process id, its start time and the host (:class:`LockOwner`): a
+    process id that the system has given to another process since is no holder."""
 
     def __init__(self, run_dir: Path):
         self.path = run_dir / LOCK
         self.held = False
+        self._release_at_exit = None
 
     def acquire(self) -> None:
         for _ in range(2):
             try:
                 fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
             except FileExistsError:
-                owner = self._owner()
-                if owner is not None and _alive(owner):
-                    raise ConfigError(
-                        f"{self.path.parent}: another training (process {owner}) is writing "
-                        "to this folder; wait for it to end or choose another --out"
-                    ) from None
+                owner = LockOwner.read(self.path)
+                if owner is not None and owner.holds() is not False:
+                    raise ConfigError(self._held_by(owner)) from None
                 self.path.unlink(missing_ok=True)  # its process is gone
                 continue
             with os.fdopen(fd, "w") as f:
-                f.write(f"{os.getpid()}\n")
+                f.write(LockOwner.this_process().to_text())
             self.held = True
+            # a Trainer dropped without run() or close() (a notebook) still lets go
+            self._release_at_exit = weakref.finalize(self, self.path.unlink, missing_ok=True)
             for tmp in self.path.parent.glob(f"{TMP_PREFIX}*"):  # left by a killed run
                 tmp.unlink(missing_ok=True)
             return
         raise ConfigError(f"{self.path}: cannot take the folder's lock")
 
-    def _owner(self) -> int | None:
-        try:
-            return int(self.path.read_text().strip())
-        except (OSError, ValueError):
-            return None
+    def _held_by(self, owner: LockOwner) -> str:
+        where = "" if owner.host in (None, socket.gethostname()) else f" on {owner.host}"
+        return (
+            f"{self.path.parent}: another training (process {owner.pid}{where}) is writing to "
+            "this folder; wait for it to end or choose another --out. If no training runs "
+            f"there, remove its lock: rm {shlex.quote(str(self.path))}"
+        )
 
     def release(self) -> None:
         if self.held:
+            self._release_at_exit.detach()
             self.path.unlink(missing_ok=True)
             self.held = False
+
+
+@dataclass(frozen=True)
+class LockOwner:
+    """Who holds a lock: process id, start time (clock ticks after boot, from
+    ``/proc/<pid>/stat``; None where the system does not say) and host name."""
+
+    pid: int
+    start: int | None = None
+    host: str | None = None
+
+    @classmethod
+    def this_process(cls) -> LockOwner:
+        return cls(os.getpid(), process_start(os.getpid()), socket.gethostname())
+
+    def to_text(self) -> str:
+        return f"{self.pid} {'-' if self.start is None else self.start} {self.host}\n"
+
+    @classmethod
+    def read(cls, path: Path) -> LockOwner | None:
+        """The owner written in ``path``; a lock of the process id alone (written by hand,
+        or by an earlier version) reads as such. None when it says nothing usable (a
+        kill between creating and writing it)."""
+        try:
+            words = path.read_text().split()
+            pid = int(words[0])
+        except (OSError, ValueError, IndexError):
+            return None
+        start = int(words[1]) if len(words) > 1 and words[1].isdigit() else None
+        return cls(pid, start, words[2] if len(words) > 2 else None)
+
+    def holds(self) -> bool | None:
+        """True while the process that took the lock runs, False once it is gone (its
+        process id free, or another process's now), None when that cannot be seen here
+        (a process of another host)."""
+        if self.host is not None and self.host != socket.gethostname():
+            return None
+        if self.start is not None and process_start(os.getpid()) is not None:
+            return process_start(self.pid) == self.start
+        return _alive(self.pid)
+
+
+def process_start(pid: int) -> int | None:
+    """When process ``pid`` started, in clock ticks after boot; None when there is no such
+    process or the system has no ``/proc``."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+        # the command name (2nd field) may hold spaces and parentheses: count from after it
+        return int(stat.rsplit(")", 1)[1].split()[19])
+    except (OSError, ValueError, IndexError):
+        return None
 
 
 def _alive(pid: int) -> bool:
@@ -427,18 +487,46 @@ class Trainer:
         self.dist = Dist.from_env(self.device)
         if self.dist.world_size > 1 and self.device.type == "cuda":
             self.device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", 0)))
-        self.dataset = (
-            dataset
-            if dataset is not None
-            else open_dataset(self.cfg.data, seed=self.cfg.synthetic_seed)
-        )
-        cfg = self.cfg
         self.n_observed = run.model.n_observed
-        self.length = self.n_observed + cfg.n_future
+        self.length = self.n_observed + self.cfg.n_future
         self.fresh_start = not resume
         self.lock = RunLock(self.run_dir)
-        if not resume:
-            check_fresh_folder(self.run_dir, overwrite)
+        made = self._claim_folder(overwrite) if self.dist.is_main else []
+        try:
+            self._prepare(run, dataset, resume)
+        except BaseException:
+            self._let_go(made)
+            raise
+
+    def _claim_folder(self, overwrite: bool) -> list[Path]:
+        """Make the run folder, take its lock, and only then look at what it holds: a
+        training that started earlier but loads its data for longer can neither delete
+        the run of one that finished meanwhile, nor slip in between. Returns the folders
+        made here (removed again when the training cannot start)."""
+        missing = [p for p in (self.run_dir, *self.run_dir.parents) if not p.exists()]
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        try:
+            self.lock.acquire()
+            if self.fresh_start:
+                check_fresh_folder(self.run_dir, overwrite)
+        except BaseException:
+            self._let_go(missing)
+            raise
+        return missing
+
+    def _let_go(self, made: list[Path]) -> None:
+        self.lock.release()
+        for folder in made:  # deepest first; one that holds anything stays
+            try:
+                folder.rmdir()
+            except OSError:
+                break
+
+    def _prepare(self, run: RunConfig, dataset, resume: bool) -> None:
+        cfg = self.cfg
+        if dataset is None:
+            dataset = open_dataset(cfg.data, seed=cfg.synthetic_seed)
+        self.dataset = dataset
         ckpt = self._resume_checkpoint() if resume else None
         if ckpt is not None:
             self.stats = NormStats.from_dict(ckpt["stats"])
@@ -715,8 +803,6 @@ class Trainer:
     def _run(self) -> TrainResult:
         cfg = self.cfg
         if self.dist.is_main:
-            self.run_dir.mkdir(parents=True, exist_ok=True)
-            self.lock.acquire()
             if self.fresh_start:  # nothing of an overwritten run may be taken for this one's
                 for name in (LAST, BEST, "metrics.json", "loss.png"):
                     (self.run_dir / name).unlink(missing_ok=True)
@@ -781,6 +867,7 @@ class Trainer:
         return None if math.isinf(self.best_val) else self.best_val
 
     def close(self) -> None:
+        self.lock.release()
         self.dist.close()
 
 

@@ -12,6 +12,8 @@ import socket
 import subprocess
 import sys
 import textwrap
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -746,9 +748,11 @@ def test_a_second_training_into_a_locked_folder_is_refused(tmp_path, dataset):
     lock = tmp_path / train_module.LOCK
     sleeper = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
     try:
-        lock.write_text(f"{sleeper.pid}\n")
-        with pytest.raises(ConfigError, match=f"another training \\(process {sleeper.pid}\\)"):
+        lock.write_text(f"{sleeper.pid}\n")  # the process id alone: by hand (or an older kit)
+        with pytest.raises(ConfigError) as refused:
             train(tiny_run(iterations=1), tmp_path, progress=False, dataset=dataset)
+        assert f"another training (process {sleeper.pid}) is writing" in str(refused.value)
+        assert str(refused.value).endswith(f"remove its lock: rm {lock}")
     finally:
         sleeper.kill()
         sleeper.wait()
@@ -757,3 +761,132 @@ def test_a_second_training_into_a_locked_folder_is_refused(tmp_path, dataset):
     result = train(tiny_run(iterations=1), tmp_path, progress=False, dataset=dataset)
     assert result.step == 1
     assert not lock.exists() and not leftover.exists()
+
+
+REPO = Path(__file__).resolve().parents[1]
+
+# `scrnn train` whose data take until the file GO exists to load; LOADING marks the wait
+SLOW_TRAINING = textwrap.dedent(
+    """
+    import sys, time
+    from pathlib import Path
+
+    from scrnn_lite import train
+    from scrnn_lite.cli import main
+
+    loading, go, argv = Path(sys.argv[1]), Path(sys.argv[2]), sys.argv[3:]
+    real_open = train.open_dataset
+
+    def slow_open(*args, **kwargs):
+        loading.touch()
+        while not go.exists():
+            time.sleep(0.05)
+        return real_open(*args, **kwargs)
+
+    train.open_dataset = slow_open
+    sys.exit(main(argv))
+    """
+)
+
+CLI_TINY = [
+    "train", "--data", "synthetic", "--hidden-size", "16", "--horizon", "4",
+    "--set", "n_observed=10", "--batch-size", "4", "--iterations", "3",
+    "--validation-subject", "11", "--validate-every", "3", "--device", "cpu", "--quiet",
+]  # fmt: skip
+
+
+def folder_bytes(folder: Path) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in sorted(folder.iterdir())}
+
+
+def test_a_training_still_loading_its_data_keeps_a_second_one_out(tmp_path, capsys):
+    """The first `scrnn train --out F` holds F's lock from its start, while it loads its
+    data: the second is refused at once, and neither deletes the other's run."""
+    from scrnn_lite.cli import main
+
+    out, loading, go = tmp_path / "race", tmp_path / "loading", tmp_path / "go"
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(REPO),
+           os.environ.get("PYTHONPATH")])), "MPLBACKEND": "Agg"}  # fmt: skip
+    first = subprocess.Popen(
+        [sys.executable, "-c", SLOW_TRAINING, str(loading), str(go), *CLI_TINY, "--out", str(out)],
+        env=env, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    try:
+        for _ in range(1200):
+            if loading.exists() or first.poll() is not None:
+                break
+            time.sleep(0.05)
+        assert loading.exists(), first.communicate()[0]
+        assert main([*CLI_TINY, "--out", str(out)]) == 2
+        err = capsys.readouterr().err
+        assert err == (
+            f"scrnn train: error: {out}: another training (process {first.pid}) is writing to "
+            "this folder; wait for it to end or choose another --out. If no training runs "
+            f"there, remove its lock: rm {out / train_module.LOCK}\n"
+        )
+        assert list(folder_bytes(out)) == [train_module.LOCK]  # the second wrote nothing
+        go.touch()
+        said = first.communicate(timeout=300)[0]
+    finally:
+        if first.poll() is None:
+            first.kill()
+            first.wait()
+    assert first.returncode == 0, said
+    assert load_checkpoint(out / LAST)["step"] == 3
+    finished = folder_bytes(out)
+    assert train_module.LOCK not in finished and {LAST, BEST, "metrics.json"} <= set(finished)
+    assert main([*CLI_TINY, "--out", str(out)]) == 2  # and afterwards: the run is there
+    assert f"{out} holds a run already" in capsys.readouterr().err
+    assert folder_bytes(out) == finished
+
+
+def hold_lock(folder: Path, text: str) -> Path:
+    lock = folder / train_module.LOCK
+    lock.write_text(text)
+    return lock
+
+
+@pytest.mark.skipif(train_module.process_start(os.getpid()) is None, reason="no /proc here")
+def test_a_lock_whose_process_id_now_names_another_process_is_taken_over(tmp_path, dataset):
+    """A lock records its process's start time: the same id on a process started at
+    another time is a reused id, and the lock is stale."""
+    sleeper = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        start, host = train_module.process_start(sleeper.pid), socket.gethostname()
+        lock = hold_lock(tmp_path, f"{sleeper.pid} {start} {host}\n")
+        with pytest.raises(ConfigError) as refused:
+            train(tiny_run(iterations=1), tmp_path, progress=False, dataset=dataset)
+        assert str(refused.value) == (
+            f"{tmp_path}: another training (process {sleeper.pid}) is writing to this "
+            "folder; wait for it to end or choose another --out. If no training runs "
+            f"there, remove its lock: rm {lock}"
+        )
+        hold_lock(tmp_path, f"{sleeper.pid} {start} elsewhere\n")  # cannot be seen from here
+        with pytest.raises(ConfigError, match=f"another training \\(process {sleeper.pid} on "
+                                              "elsewhere\\)"):  # fmt: skip
+            train(tiny_run(iterations=1), tmp_path, progress=False, dataset=dataset)
+        hold_lock(tmp_path, f"{sleeper.pid} {start - 1} {host}\n")
+        result = train(tiny_run(iterations=1), tmp_path, progress=False, dataset=dataset)
+    finally:
+        sleeper.kill()
+        sleeper.wait()
+    assert result.step == 1 and not lock.exists()
+
+
+def test_the_lock_names_the_process_its_start_and_the_host_while_the_trainer_lives(
+    tmp_path, dataset
+):
+    trainer = Trainer(tiny_run(iterations=1), tmp_path / "run", progress=False, dataset=dataset)
+    lock = tmp_path / "run" / train_module.LOCK
+    pid = os.getpid()
+    start = train_module.process_start(pid)
+    want = f"{pid} {'-' if start is None else start} {socket.gethostname()}\n"
+    assert lock.read_text() == want
+    del trainer  # dropped without run() or close(): the lock goes with it
+    assert not lock.exists()
+
+
+def test_a_training_that_cannot_start_leaves_no_folder_and_no_lock(tmp_path, dataset):
+    with pytest.raises(ConfigError, match="no last.pt to resume from"):
+        train(tiny_run(), tmp_path / "new" / "run", resume=True, progress=False, dataset=dataset)
+    assert list(tmp_path.iterdir()) == []
