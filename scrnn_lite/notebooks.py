@@ -7,7 +7,8 @@ docstring and replaces the rest of its body with
 ``raise NotImplementedError("Exercise: write <name>")``; the cell's tag becomes
 ``exercise``. The self-check after it (:mod:`scrnn_lite.teaching`) then reports "not
 written yet", and the cells after it go on with the library's function, so the whole
-copy runs.
+copy runs. A student's copy is never replaced: a file in the destination that is not
+the fresh copy (a student's work) is refused, naming it, and so is a symbolic link.
 
 **Regenerating.** :func:`regenerate` runs each notebook top to bottom on a fresh kernel
 of this Python (nbclient) in the notebook's folder and stores the outputs, with no
@@ -22,7 +23,9 @@ without regenerating fails them.
 from __future__ import annotations
 
 import ast
+import json
 import os
+import re
 import subprocess
 import sys
 import time
@@ -30,6 +33,7 @@ from collections.abc import Iterable
 from pathlib import Path
 
 from .errors import ConfigError
+from .outputs import check_output_folder, check_output_path, write_text
 
 SOLUTION_TAG = "solution"
 EXERCISE_TAG = "exercise"
@@ -125,24 +129,82 @@ def student_copy(nb, where: str = "notebook"):
 def write_student_copies(out: str | os.PathLike, folder=None) -> list[tuple[Path, list[str]]]:
     """Write a student copy of every lesson of ``folder`` into ``out`` (created as needed).
 
-    Returns each written path with its exercises' function names. Refuses to write
-    into the folder of the notebooks themselves, which would replace the solutions.
+    Returns each written path with its exercises' function names. Every lesson is read
+    and stubbed, and every destination checked, before the first copy is written: a bad
+    lesson writes nothing. A copy a student may have changed is never replaced: a file
+    in ``out`` that differs from its fresh copy is refused, naming it, as is a symbolic
+    link (writing through it could replace the solutions it points to) and the folder of
+    the notebooks themselves.
     """
-    import nbformat
-
     sources = find_notebooks(folder)
-    out = Path(out)
+    out = check_output_folder(out, "OUT")
     if out.resolve() == sources[0].parent.resolve():
         raise ConfigError(f"{out}: that is the notebooks' own folder; choose another OUT")
-    out.mkdir(parents=True, exist_ok=True)
-    written = []
+    copies = []
     for path in sources:
-        nb = nbformat.read(path, as_version=4)
-        copy, names = student_copy(nb, path.name)
-        target = out / path.name
-        nbformat.write(copy, target)
-        written.append((target, names))
-    return written
+        copy, names = student_copy(read_notebook(path), path.name)
+        copies.append((out / path.name, notebook_text(copy), names))
+    _check_student_targets(out, [(target, text) for target, text, _ in copies])
+    out.mkdir(parents=True, exist_ok=True)
+    for target, text, _ in copies:
+        write_text(target, text, "OUT")
+    return [(target, names) for target, _, names in copies]
+
+
+def _check_student_targets(out: Path, copies: list[tuple[Path, str]]) -> None:
+    """Refuse links, and files that are not the copy about to be written (a student's
+    work, or a copy of an earlier version of the lessons): nothing is replaced."""
+    for target, _ in copies:
+        if target.is_symlink():
+            raise ConfigError(
+                f"{target}: a symbolic link (to {os.readlink(target)}); student copies are "
+                "never written through a link: remove it, or choose another OUT"
+            )
+    differ = [t.name for t, text in copies if t.exists() and not _holds(t, text)]
+    if differ:
+        raise ConfigError(
+            f"{out}: {', '.join(differ)} differ from fresh student copies (a student's work, "
+            "or copies of other lessons); nothing was written. Move them away, or choose "
+            "another OUT"
+        )
+
+
+def _holds(path: Path, text: str) -> bool:
+    try:
+        return path.is_file() and path.read_bytes() == text.encode("utf-8")
+    except OSError:
+        return False
+
+
+def read_notebook(path: Path):
+    """A notebook file as nbformat version 4; anything else is a ConfigError naming it."""
+    import nbformat
+
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+        data = json.loads(text)
+    except OSError as e:
+        raise ConfigError(f"{path}: cannot be read ({e.strerror or e})") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"{path}: not a notebook (not UTF-8 text)") from None
+    except json.JSONDecodeError as e:
+        raise ConfigError(
+            f"{path}, line {e.lineno}, column {e.colno}: not a notebook (not valid JSON: {e.msg})"
+        ) from None
+    if not isinstance(data, dict) or not isinstance(data.get("cells"), list):
+        raise ConfigError(f'{path}: not a notebook (a JSON object with a list of "cells")')
+    try:
+        return nbformat.reads(text, as_version=4)
+    except Exception as e:  # nbformat's conversions raise anything on a malformed notebook
+        raise ConfigError(f"{path}: not a notebook ({type(e).__name__}: {e})") from None
+
+
+def notebook_text(nb) -> str:
+    """The bytes ``nbformat.write`` would store, to be written atomically."""
+    import nbformat
+
+    text = nbformat.writes(nb)
+    return text if text.endswith("\n") else text + "\n"
 
 
 # --- running notebooks -----------------------------------------------------------------
@@ -176,8 +238,10 @@ def kernel_environment() -> dict[str, str]:
 def execute(nb, folder: str | os.PathLike, *, timeout: int = CELL_TIMEOUT_S):
     """Run notebook ``nb`` (nbformat, changed in place) top to bottom on a fresh kernel
     whose working folder is ``folder``. A cell that raises stops it with
-    ``nbclient.exceptions.CellExecutionError``. Returns ``nb``."""
+    ``nbclient.exceptions.CellExecutionError``, its ``cell_index`` the failing cell's.
+    Returns ``nb``."""
     from nbclient import NotebookClient
+    from nbclient.exceptions import CellExecutionError
 
     client = NotebookClient(
         nb,
@@ -186,8 +250,14 @@ def execute(nb, folder: str | os.PathLike, *, timeout: int = CELL_TIMEOUT_S):
         record_timing=False,
         resources={"metadata": {"path": str(folder)}},
     )
-    # the kernel process's own log (a transport notice at start) is no output of the notebook
-    client.execute(env=kernel_environment(), stderr=subprocess.DEVNULL)
+    started: list[int] = []
+    client.on_cell_execute = lambda cell, cell_index: started.append(cell_index)
+    try:
+        # the kernel process's own log (a transport notice at start) is no output of it
+        client.execute(env=kernel_environment(), stderr=subprocess.DEVNULL)
+    except CellExecutionError as e:
+        e.cell_index = started[-1] if started else None  # the cell that failed
+        raise
     return nb
 
 
@@ -219,18 +289,48 @@ def _regenerate_apart(path: Path, progress: bool) -> float:
         [sys.executable, "-m", "scrnn_lite.cli", "notebooks", "regenerate", str(path)],
         capture_output=True, text=True,
     )  # fmt: skip
+    said = strip_ansi(done.stderr.strip())
     if done.returncode != 0:
-        said = done.stderr.strip().splitlines()
-        raise ConfigError(said[-1] if said else f"{path}: regenerating failed ({done.returncode})")
+        prefix = "scrnn notebooks: error: "
+        if prefix in said:  # the child's error names the notebook already
+            raise ConfigError(said[said.index(prefix) + len(prefix) :])
+        last = said.splitlines()[-1] if said else "no message"
+        raise ConfigError(f"{path}: regenerating failed (exit status {done.returncode}): {last}")
     if progress:
-        print(done.stderr.strip(), file=sys.stderr)
+        print(said, file=sys.stderr)
     return time.perf_counter() - start
 
 
-def regenerate(paths: Iterable[str | os.PathLike], *, progress: bool = True) -> list[float]:
-    """Re-run each notebook on a fresh kernel and store its outputs; the seconds each took."""
-    import nbformat
+ANSI_ESCAPE = re.compile(r"\x1b\[[0-9;?]*[ -/]*[@-~]")
 
+
+def strip_ansi(text: str) -> str:
+    """``text`` without terminal colour codes (a kernel colours its tracebacks)."""
+    return ANSI_ESCAPE.sub("", text)
+
+
+def _cell_failed(path: Path, error) -> ConfigError:
+    index = getattr(error, "cell_index", None)
+    where = f"{path}, cell {index}" if index is not None else str(path)
+    return ConfigError(
+        f"{where}: a cell failed ({error.ename}: {strip_ansi(error.evalue)}), the notebook is "
+        f"left as it was\n{strip_ansi(str(error))}"
+    )
+
+
+def _check_notebook_path(path: Path) -> None:
+    if path.is_symlink():
+        raise ConfigError(
+            f"{path}: a symbolic link; regenerate the notebook it points to "
+            f"({path.resolve()}), a link is never written through"
+        )
+    if not path.is_file():
+        raise ConfigError(f"{path}: no such notebook")
+
+
+def regenerate(paths: Iterable[str | os.PathLike], *, progress: bool = True) -> list[float]:
+    """Re-run each notebook on a fresh kernel and store its outputs (atomically: a full
+    disk or a kill leaves the notebook as it was); the seconds each took."""
     from .teaching import DATA_ENV
 
     if progress and os.environ.get(DATA_ENV):
@@ -239,22 +339,20 @@ def regenerate(paths: Iterable[str | os.PathLike], *, progress: bool = True) -> 
 
     paths = [Path(p) for p in paths]
     for path in paths:
-        if not path.is_file():
-            raise ConfigError(f"{path}: no such notebook")
+        _check_notebook_path(path)
+        check_output_path(path)
+    notebooks = [read_notebook(path) for path in paths]
     if len(paths) > 1:  # one process per notebook: a second kernel in one process can die
         return [_regenerate_apart(path, progress) for path in paths]
     seconds = []
-    for path in paths:
-        nb = nbformat.read(path, as_version=4)
+    for path, nb in zip(paths, notebooks):
         start = time.perf_counter()
         try:
             execute(nb, path.parent)
         except CellExecutionError as e:
-            raise ConfigError(
-                f"{path}: a cell failed, the notebook is left as it was\n{e}"
-            ) from None
+            raise _cell_failed(path, e) from None
         seconds.append(time.perf_counter() - start)
-        nbformat.write(stable_widget_ids(nb), path)
+        write_text(path, notebook_text(stable_widget_ids(nb)))
         if progress:
             print(f"{path}: {len(nb.cells)} cells, run in {seconds[-1]:.1f} s", file=sys.stderr)
     return seconds

@@ -135,3 +135,25 @@ def deny_access(monkeypatch):
     yield deny
     for folder, mode in restore:
         folder.chmod(mode)
+
+
+@pytest.fixture
+def read_only(monkeypatch):
+    """``read_only(folder)``: a folder this user may read but not write in."""
+    restore = []
+
+    def deny(folder: Path) -> None:
+        if os.geteuid() != 0:
+            restore.append((folder, folder.stat().st_mode))
+            folder.chmod(0o555)
+            return
+        real = os.access
+        monkeypatch.setattr(
+            os,
+            "access",
+            lambda p, mode, **kw: False if Path(p) == folder and mode & os.W_OK else real(p, mode),
+        )
+
+    yield deny
+    for folder, mode in restore:
+        folder.chmod(mode)

@@ -288,8 +288,11 @@ def test_regenerate_leaves_a_failing_notebook_as_it_was(tmp_path, capsys):
     before = path.read_text()
     assert main(["notebooks", "regenerate", str(path)]) == 2
     err = capsys.readouterr().err
-    assert f"{path}: a cell failed, the notebook is left as it was" in err
-    assert "ZeroDivisionError" in err
+    assert err.startswith(
+        f"scrnn notebooks: error: {path}, cell 1: a cell failed (ZeroDivisionError: division "
+        "by zero), the notebook is left as it was\n"
+    )
+    assert "\x1b" not in err  # the kernel's colours are stripped
     assert path.read_text() == before
 
 
@@ -311,3 +314,189 @@ def test_find_notebooks_lists_the_lessons_in_order(tmp_path):
 
 def test_the_lessons_on_the_model_are_there():
     assert {"02_sca_attention.ipynb", "03_sc_gru.ipynb"} <= set(IDS)
+
+
+# --- nothing of a student's lost ---------------------------------------------------------
+
+TWICE = 'def twice(x):\n    """Two x."""\n    return 2 * x'
+
+
+def lesson_folder(folder, *bad: str):
+    """A folder of two tiny lessons, each with one solution cell; ``bad`` adds lessons
+    by name: a solution cell that does more than define ("NN_*.ipynb") or a file that is
+    no JSON ("NN_*.json.ipynb")."""
+    folder.mkdir(parents=True, exist_ok=True)
+    for name in ("01_a.ipynb", "02_b.ipynb"):
+        nb = tiny_notebook(TWICE, "twice(2)")
+        nb.cells[0].metadata["tags"] = ["solution"]
+        nbformat.write(nb, folder / name)
+    for name in bad:
+        if name.endswith(".json.ipynb"):
+            (folder / name).write_text("not JSON\n")
+            continue
+        nb = tiny_notebook("print('solved')")
+        nb.cells[0].metadata["tags"] = ["solution"]
+        nbformat.write(nb, folder / name)
+    return folder
+
+
+def files_of(folder) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in sorted(folder.iterdir())}
+
+
+def student(capsys, out, lessons) -> tuple[int, str]:
+    code = main(["notebooks", "student", str(out), "--notebooks", str(lessons)])
+    return code, capsys.readouterr().err
+
+
+def test_student_copies_a_student_has_changed_are_never_replaced(tmp_path, capsys):
+    lessons, out = lesson_folder(tmp_path / "lessons"), tmp_path / "mine"
+    assert student(capsys, out, lessons) == (0, "")
+    fresh = files_of(out)
+    assert student(capsys, out, lessons) == (0, "")  # unchanged copies: written again
+    assert files_of(out) == fresh
+    work = nbformat.read(out / "02_b.ipynb", as_version=4)
+    work.cells[0].source = work.cells[0].source.replace("raise NotImplementedError", "return 2")
+    nbformat.write(work, out / "02_b.ipynb")
+    (out / "01_a.ipynb").write_text("{}")  # a copy of other lessons, or scribbled on
+    mine = files_of(out)
+    code, err = student(capsys, out, lessons)
+    assert code == 2
+    assert err == (
+        f"scrnn notebooks: error: {out}: 01_a.ipynb, 02_b.ipynb differ from fresh student "
+        "copies (a student's work, or copies of other lessons); nothing was written. Move "
+        "them away, or choose another OUT\n"
+    )
+    assert files_of(out) == mine
+
+
+def test_one_bad_lesson_writes_no_copy_at_all(tmp_path, capsys):
+    out = tmp_path / "copies"
+    code, err = student(capsys, out, lesson_folder(tmp_path / "one", "03_c.ipynb"))
+    assert code == 2
+    assert err == (
+        "scrnn notebooks: error: 03_c.ipynb, cell 0: a solution cell holds functions (and "
+        "imports) only; line 1 is something else (Expr)\n"
+    )
+    assert not out.exists()
+    code, err = student(capsys, out, lesson_folder(tmp_path / "two", "03_c.json.ipynb"))
+    assert code == 2
+    assert err == (
+        f"scrnn notebooks: error: {tmp_path / 'two' / '03_c.json.ipynb'}, line 1, column 1: "
+        "not a notebook (not valid JSON: Expecting value)\n"
+    )
+    assert not out.exists()
+
+
+def test_student_copies_are_never_written_through_a_link(tmp_path, capsys):
+    """A folder of links to the lessons themselves: writing through them would turn the
+    solutions into stubs."""
+    lessons, out = lesson_folder(tmp_path / "lessons"), tmp_path / "links"
+    out.mkdir()
+    for p in lessons.iterdir():
+        (out / p.name).symlink_to(p)
+    solutions = files_of(lessons)
+    code, err = student(capsys, out, lessons)
+    assert code == 2
+    assert err == (
+        f"scrnn notebooks: error: {out / '01_a.ipynb'}: a symbolic link (to "
+        f"{lessons / '01_a.ipynb'}); student copies are never written through a link: "
+        "remove it, or choose another OUT\n"
+    )
+    assert files_of(lessons) == solutions
+    assert all(p.is_symlink() for p in out.iterdir())
+
+
+@pytest.mark.parametrize("case", ["a file", "a read-only folder"])
+def test_an_out_that_cannot_be_written_is_one_line(tmp_path, capsys, read_only, case):
+    lessons = lesson_folder(tmp_path / "lessons")
+    out = tmp_path / "out"
+    if case == "a file":
+        out.write_text("mine")
+        said = f"OUT {out}: is a file, not a folder"
+    else:
+        out.mkdir()
+        read_only(out)
+        said = f"OUT {out}: permission denied: this user may not write in {out}"
+    code, err = student(capsys, out, lessons)
+    assert (code, err) == (2, f"scrnn notebooks: error: {said}\n")
+    assert out.read_text() == "mine" if case == "a file" else list(out.iterdir()) == []
+
+
+def test_a_full_disk_leaves_no_cut_notebook(tmp_path, capsys, monkeypatch):
+    import errno
+    import os
+
+    lessons, out = lesson_folder(tmp_path / "lessons"), tmp_path / "copies"
+
+    def no_space(fd):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(os, "fsync", no_space)
+    code, err = student(capsys, out, lessons)
+    assert code == 2
+    assert err == (
+        f"scrnn notebooks: error: OUT {out / '01_a.ipynb'}: the disk is full (no space left "
+        "on device)\n"
+    )
+    assert list(out.iterdir()) == []  # no notebook cut short, no temporary file
+
+
+def test_regenerate_refuses_what_it_cannot_read_or_write_back(tmp_path, capsys):
+    junk = tmp_path / "01_junk.ipynb"
+    junk.write_text("{ not json")
+    link = tmp_path / "02_link.ipynb"
+    good = lesson_folder(tmp_path / "lessons") / "01_a.ipynb"
+    link.symlink_to(good)
+    before = good.read_bytes()
+    for path, said in [
+        (junk, f"{junk}, line 1, column 3: not a notebook (not valid JSON: Expecting property "
+               "name enclosed in double quotes)"),
+        (link, f"{link}: a symbolic link; regenerate the notebook it points to ({good}), a "
+               "link is never written through"),
+    ]:  # fmt: skip
+        assert main(["notebooks", "regenerate", str(good), str(path)]) == 2
+        assert capsys.readouterr().err == f"scrnn notebooks: error: {said}\n"
+    assert junk.read_text() == "{ not json" and good.read_bytes() == before
+
+
+@pytest.mark.slow
+def test_regenerate_names_the_failing_one_of_several_notebooks_without_colours(
+    tmp_path, capsys, monkeypatch
+):
+    """Several notebooks run each in a process of its own; the failure still names the
+    notebook and its cell, in plain text."""
+    first, second = tmp_path / "01_fine.ipynb", tmp_path / "02_broken.ipynb"
+    nbformat.write(tiny_notebook("print('fine')"), first)
+    nbformat.write(tiny_notebook("x = 1", "undefined_name"), second)
+    before = second.read_bytes()
+    assert main(["notebooks", "regenerate", str(first), str(second)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"{first}: 1 cells, run in ")  # the first one's progress
+    error = err[err.index("scrnn notebooks: error: ") :]
+    assert error.startswith(
+        f"scrnn notebooks: error: {second}, cell 1: a cell failed (NameError: name "
+        "'undefined_name' is not defined), the notebook is left as it was\n"
+    )
+    assert "\x1b" not in err and "NameError" in err.splitlines()[-1]
+    assert second.read_bytes() == before
+
+
+@pytest.mark.slow
+def test_regenerate_on_a_full_disk_keeps_the_notebook(tmp_path, capsys, monkeypatch):
+    import errno
+    import os
+
+    path = tmp_path / "01_tiny.ipynb"
+    nbformat.write(tiny_notebook("21 * 2"), path)
+    before = path.read_bytes()
+
+    def no_space(fd):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(os, "fsync", no_space)
+    assert main(["notebooks", "regenerate", str(path)]) == 2
+    assert capsys.readouterr().err == (
+        f"scrnn notebooks: error: {path}: the disk is full (no space left on device)\n"
+    )
+    assert files_of(tmp_path) == {"01_tiny.ipynb": before}
