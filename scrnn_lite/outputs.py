@@ -7,6 +7,9 @@ in the same folder and a rename: a full disk or a kill leaves the previous file 
 file) in place, never a half-written one. Every failure is one
 :class:`~scrnn_lite.errors.ConfigError` naming the flag and the path, in plain words:
 the path is a folder, its folder is missing, it may not be written, the disk is full.
+``check_not_input`` refuses an output that would replace a file the command reads (a
+checkpoint, a file of a run folder, a recording), symbolic links and relative paths
+resolved.
 
 >>> write_text("results.json", "{}", flag="--json")          # doctest: +SKIP
 """
@@ -18,7 +21,8 @@ import errno
 import os
 import stat
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 from .errors import ConfigError
@@ -91,6 +95,53 @@ def check_output_path(path: str | os.PathLike, flag: str = "") -> Path:
         raise _error(flag, path, os_error_reason(OSError(errno.ENOTDIR, ""), path))
     _check_writable(path.parent, path, flag)
     return path
+
+
+@dataclass(frozen=True)
+class Input:
+    """Something a command reads, whose files no output of it may replace: ``what`` names
+    it for the message ("the checkpoint --model runs/x/best.pt"); ``covers`` says whether
+    a resolved path is one of its files."""
+
+    what: str
+    covers: Callable[[Path], bool]
+
+
+def real_path(path: str | os.PathLike) -> Path:
+    """``path`` absolute, with every symbolic link resolved (the file a write would hit)."""
+    return Path(path).expanduser().resolve()
+
+
+def file_input(what: str, path: str | os.PathLike) -> Input:
+    target = real_path(path)
+    return Input(what, lambda p: p == target)
+
+
+def folder_input(what: str, folder: str | os.PathLike, names: Iterable[str] = (),
+                 below: Callable[[Path], bool] | None = None) -> Input:  # fmt: skip
+    """Files of ``folder``: those named ``names`` directly in it (present or not yet), and
+    the paths under it that ``below`` (given the path relative to the folder) accepts."""
+    root, names = real_path(folder), frozenset(names)
+
+    def covers(p: Path) -> bool:
+        if p.parent == root and p.name in names:
+            return True
+        return below is not None and p.is_relative_to(root) and below(p.relative_to(root))
+
+    return Input(what, covers)
+
+
+def check_not_input(path: str | os.PathLike, flag: str, inputs: Iterable[Input]) -> None:
+    """Refuse an output that would replace a file the command reads."""
+    target = real_path(path)
+    for source in inputs:
+        if source.covers(target):
+            raise _error(
+                flag,
+                Path(path),
+                f"that is {source.what}, which this command reads; an output never replaces "
+                "an input: choose another file",
+            )
 
 
 def check_output_folder(folder: str | os.PathLike, flag: str = "") -> Path:

@@ -660,3 +660,88 @@ def test_scrnn_debug_shows_the_traceback_of_a_user_error(monkeypatch, tmp_path):
     monkeypatch.setenv("SCRNN_DEBUG", "1")
     with pytest.raises(DataError):
         main(["evaluate", "--model", "zero-velocity", "--data", str(tmp_path / "no")])
+
+
+# --- an output never replaces an input ------------------------------------------------
+
+# (argv, the output's flag and path, what the message calls the input); {run} is a copy of
+# a trained run, {root} a data folder, {link} a link to the run's best.pt
+OUTPUT_ON_INPUT = [
+    (["evaluate", "--model", "{run}", "--data", "synthetic", "--json", "{run}/best.pt"],
+     "--json {run}/best.pt", "a file of the run folder --model {run}"),
+    (["evaluate", "--model", "{run}", "--data", "synthetic", "--csv", "{run}/metrics.json"],
+     "--csv {run}/metrics.json", "a file of the run folder --model {run}"),
+    (["evaluate", "--model", "{run}", "--data", "synthetic", "--markdown", "{run}/loss.png"],
+     "--markdown {run}/loss.png", "a file of the run folder --model {run}"),
+    (["evaluate", "--model", "{run}/last.pt", "--data", "synthetic", "--json", "{run}/last.pt"],
+     "--json {run}/last.pt", "the checkpoint --model {run}/last.pt"),
+    (["evaluate", "--model", "{run}/best.pt", "--data", "synthetic", "--json", "{run}/log.jsonl"],
+     "--json {run}/log.jsonl", "a file of the run folder of --model {run}/best.pt"),
+    (["evaluate", "--model", "{run}", "--data", "synthetic", "--json", "{link}"],
+     "--json {link}", "a file of the run folder --model {run}"),
+    (["evaluate", "--model", "run", "--data", "synthetic", "--json", "run/../run/best.pt"],
+     "--json run/../run/best.pt", "a file of the run folder --model run"),
+    (["evaluate", "--model", "zero-velocity", "--data", "{root}", "--json",
+      "{root}/S5/walking_1.txt"],
+     "--json {root}/S5/walking_1.txt", "a file of the data folder --data {root}"),
+    (["evaluate", "--model", "zero-velocity", "--data", "{root}", "--csv",
+      "{root}/S5/posing_1.txt.gz"],
+     "--csv {root}/S5/posing_1.txt.gz", "a file of the data folder --data {root}"),
+    (["evaluate", "--model", "zero-velocity", "--data", "{root}", "--csv", "{root}/notes.md"],
+     "--csv {root}/notes.md", "a file of the data folder --data {root}"),
+    (["predict", "--model", "{run}", "--data", "synthetic", "--out", "{run}/last.pt"],
+     "--out {run}/last.pt", "a file of the run folder --model {run}"),
+    (["predict", "--model", "zero-velocity", "--data", "{root}", "--out",
+      "{root}/S5/walking_2.txt"],
+     "--out {root}/S5/walking_2.txt", "a file of the data folder --data {root}"),
+    (["animate", "--model", "zero-velocity", "--model", "{run}", "--data", "synthetic", "--out",
+      "{run}/config.json"],
+     "--out {run}/config.json", "a file of the run folder --model {run}"),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize("argv, output, what", OUTPUT_ON_INPUT)
+def test_an_output_naming_an_input_is_refused(capsys, trained, tmp_path, monkeypatch, argv,
+                                              output, what):  # fmt: skip
+    run, root = tmp_path / "run", tmp_path / "root"
+    shutil.copytree(trained, run)
+    from data_tools.synthetic import write_dataset
+
+    write_dataset(root, subjects=(5,), n_frames=400)
+    (root / "notes.md").write_text("mine")
+    (tmp_path / "link").symlink_to(run / "best.pt")
+    monkeypatch.chdir(tmp_path)
+    before = snapshot(tmp_path)
+    names = {"run": run, "root": root, "link": tmp_path / "link"}
+    code, out, err = run_cli(capsys, *[a.format(**names) for a in argv])
+    assert code == 2, err
+    assert err == (
+        f"scrnn {argv[0]}: error: {output.format(**names)}: that is {what.format(**names)}, "
+        "which this command reads; an output never replaces an input: choose another file\n"
+    )
+    assert snapshot(tmp_path) == before
+
+
+def test_an_output_beside_a_run_is_not_an_input(capsys, trained, tmp_path):
+    run = tmp_path / "run"
+    shutil.copytree(trained, run)
+    code, _, err = run_cli(capsys, "evaluate", "--model", run, "--data", "synthetic",
+                           "--horizons", "80", "--json", run / "eval.json")  # fmt: skip
+    assert code == 0, err
+    assert json.loads((run / "eval.json").read_text())["horizons_ms"] == [80]
+
+
+def test_the_shipped_checkpoint_is_never_an_output(capsys, tmp_path):
+    from scrnn_lite.pretrained import pretrained_path
+
+    link = tmp_path / "shipped.pt"  # through a link: the shipped file itself stays out of reach
+    link.symlink_to(pretrained_path("scrnn-synthetic"))
+    code, _, err = run_cli(capsys, "evaluate", "--model", "pretrained:scrnn-synthetic", "--data",
+                           "synthetic", "--json", link)  # fmt: skip
+    assert code == 2
+    assert err == (
+        f"scrnn evaluate: error: --json {link}: that is the shipped checkpoint --model "
+        "pretrained:scrnn-synthetic, which this command reads; an output never replaces an "
+        "input: choose another file\n"
+    )
+    assert link.is_symlink()
