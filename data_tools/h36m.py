@@ -7,7 +7,9 @@ is file line ``2k`` (0-based), so a file of N lines gives ``ceil(N / 2)`` frames
 Bad input raises :class:`~data_tools.errors.DataError` naming the file and the line.
 Parsed files are cached as ``.npy`` in a cache folder of the user's (never beside the
 data, which may be read-only): ``$SCRNN_CACHE``, else ``$XDG_CACHE_HOME/scrnn-kit``,
-else ``~/.cache/scrnn-kit``. Set ``SCRNN_CACHE=off`` to disable it.
+else ``~/.cache/scrnn-kit``. Set ``SCRNN_CACHE=off`` to disable it. An entry is keyed on
+the file's bytes (a BLAKE2b hash): a file rewritten is parsed again, whatever its size
+and modification time say.
 """
 
 from __future__ import annotations
@@ -37,7 +39,7 @@ ACTIONS = (
 )  # fmt: skip
 SUBJECTS = (1, 5, 6, 7, 8, 9, 11)
 SUBS = (1, 2)
-CACHE_VERSION = 1
+CACHE_VERSION = 2  # 2: keyed on the file's bytes
 
 
 class DuplicateRecordingWarning(UserWarning):
@@ -62,23 +64,33 @@ def _gzip_prefix(raw: bytes) -> bytes:
     return b"".join(out)
 
 
-def _read_bytes(path: Path) -> bytes:
+def _file_bytes(path: Path) -> bytes:
+    """The bytes of the file as stored (compressed, for ``.gz``)."""
     try:
-        if path.suffix == ".gz":
-            with gzip.open(path, "rb") as f:
-                return f.read()
         return path.read_bytes()
     except FileNotFoundError:
         raise DataError(f"{path}: file not found") from None
+    except OSError as e:
+        raise DataError(f"{path}: cannot read ({e})") from None
+
+
+def _text_of(path: Path, stored: bytes) -> bytes:
+    """The text of a recording from its stored bytes."""
+    if path.suffix != ".gz":
+        return stored
+    try:
+        return gzip.decompress(stored)
     except (EOFError, gzip.BadGzipFile, zlib.error) as e:
         # name the first line that could not be recovered, so the user sees how far it got
-        n_complete = _gzip_prefix(path.read_bytes()).count(b"\n")
+        n_complete = _gzip_prefix(stored).count(b"\n")
         raise DataError(
             f"{path}, line {n_complete + 1}: damaged or truncated gzip file ({e}); "
             f"{n_complete} complete lines could be read"
         ) from None
-    except OSError as e:
-        raise DataError(f"{path}: cannot read ({e})") from None
+
+
+def _read_bytes(path: Path) -> bytes:
+    return _text_of(path, _file_bytes(path))
 
 
 def _locate_error(path: Path, text: bytes) -> str:
@@ -128,10 +140,12 @@ def parse_recording(path: str | os.PathLike, text: bytes | None = None) -> np.nd
 # --- the user's cache ----------------------------------------------------------------
 
 
-def _cache_key(path: Path) -> str:
-    st = path.stat()
-    ident = f"{CACHE_VERSION}|{path.resolve()}|{st.st_size}|{st.st_mtime_ns}"
-    return hashlib.sha1(ident.encode()).hexdigest()
+def _cache_key(path: Path, stored: bytes) -> str:
+    """The key of a file's parsed frames: its bytes. A size and a modification time can
+    both be put back after a rewrite; the content cannot."""
+    h = hashlib.blake2b(f"{CACHE_VERSION}|{path.suffix}|".encode(), digest_size=20)
+    h.update(stored)
+    return h.hexdigest()
 
 
 @dataclass
@@ -147,15 +161,16 @@ def read_recording(path: str | os.PathLike, use_cache: bool = True) -> Recording
     """Read one file (``.txt`` or ``.txt.gz``), through the user's cache when possible."""
     path = Path(path)
     folder = cache_dir() if use_cache else None
-    if folder is not None and path.exists():
-        key = _cache_key(path)
+    stored = _file_bytes(path)
+    if folder is not None:
+        key = _cache_key(path, stored)
         npy, sha = folder / f"{key}.npy", folder / f"{key}.sha1"
         if npy.exists() and sha.exists():
             try:
                 return Recording(path, np.load(npy), sha.read_text().strip())
             except (OSError, ValueError):
                 pass  # a damaged cache entry is rebuilt below
-    text = _read_bytes(path)
+    text = _text_of(path, stored)
     frames = parse_recording(path, text)
     rec = Recording(path, frames, hashlib.sha1(text).hexdigest())
     if folder is not None:

@@ -491,6 +491,28 @@ def test_a_changed_file_is_parsed_again(monkeypatch, tmp_path, rng):
     assert len(cached_files(folder)) == 3
 
 
+@pytest.mark.parametrize("suffix", SUFFIXES)
+def test_a_file_rewritten_with_its_size_and_time_put_back_is_parsed_again(
+    monkeypatch, tmp_path, rng, suffix
+):
+    """The cache is keyed on a file's bytes: a rewrite that keeps the size and puts the
+    modification time back (a copy with ``cp -p``, a restore) still gives the new frames."""
+    monkeypatch.setenv("SCRNN_CACHE", str(tmp_path / "cache"))
+    frames = make_frames(rng, 6)
+    path = write_recording(tmp_path / "S5" / f"walking_1{suffix}", frames)
+    before = path.stat()
+    np.testing.assert_array_equal(H36MDataset(tmp_path).load(5, "walking", 1, rate=50),
+                                  as_written(frames))  # fmt: skip
+    write_recording(path, format_frames(frames).replace(b"1", b"2"))  # the same length
+    os.utime(path, ns=(before.st_atime_ns, before.st_mtime_ns))
+    assert path.stat().st_mtime_ns == before.st_mtime_ns
+    if suffix == ".txt":  # (compressed, the other digits may take other room)
+        assert path.stat().st_size == before.st_size
+    rewritten = H36MDataset(tmp_path).load(5, "walking", 1, rate=50)
+    np.testing.assert_array_equal(rewritten, parse_recording(path))
+    assert not np.array_equal(rewritten, as_written(frames))
+
+
 def test_a_damaged_cache_entry_is_rebuilt(monkeypatch, tmp_path, rng):
     folder = tmp_path / "cache"
     monkeypatch.setenv("SCRNN_CACHE", str(folder))
