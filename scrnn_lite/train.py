@@ -355,6 +355,62 @@ def check_fresh_folder(run_dir: Path, overwrite: bool = False) -> None:
         )
 
 
+CONFIG = "config.json"
+
+
+def check_config_file(path: Path, ckpt: dict, run: RunConfig) -> None:
+    """A resumed run takes its config from last.pt and rewrites ``config.json``: an edit of
+    the file would be lost without a word, so it is refused, naming the keys and how to
+    make the change. The file may also hold the config the run resumes with (written by
+    a resumed run stopped before its next checkpoint)."""
+    if not path.is_file():
+        return
+    try:
+        text = path.read_text(encoding="utf-8")
+        data = json.loads(text)
+    except (OSError, ValueError) as e:
+        raise ConfigError(f"{path}: cannot be read as a run config ({e}); undo the edit") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: not a run config (a JSON {type(data).__name__}); undo the edit")
+    in_file = _flat(RunConfig.from_dict(data, where=str(path)).to_dict())
+    resumed = _flat(run.to_dict())
+    saved = _flat(RunConfig.from_dict(ckpt["config"], where=ckpt.get("path", LAST)).to_dict())
+    if in_file in (saved, resumed):
+        return
+    changed = [k for k in sorted(in_file) if not _same(in_file[k], resumed.get(k))]
+    shown = "; ".join(f"{k} is {_value(in_file[k])} in the file, {_value(resumed.get(k))} in "
+                      "the run" for k in changed)  # fmt: skip
+    flags = " ".join(f"--set {k}={_value(in_file[k])}" for k in changed if k in RESUMABLE_KEYS)
+    others = [k for k in changed if k not in RESUMABLE_KEYS]
+    how = [f"resume with {flags}"] if flags else []
+    if others:
+        how.append(f"train a new run for {', '.join(others)} (--config {path} --out NEW)")
+    raise ConfigError(
+        f"{path}: edited since the run wrote it ({shown}); a resumed run takes its config "
+        f"from {LAST} and rewrites this file, so the edit would be lost. To make the change, "
+        f"{' or '.join(how)}; else undo the edit"
+    )
+
+
+def _flat(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for key, value in d.items():
+        if isinstance(value, dict):
+            out.update(_flat(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = list(value) if isinstance(value, tuple) else value
+    return out
+
+
+def _value(v) -> str:
+    """A value as ``--set`` reads it."""
+    return v if isinstance(v, str) else json.dumps(v)
+
+
+def _same(a, b) -> bool:
+    return a == b or (isinstance(a, list | tuple) and list(a) == list(b or []))
+
+
 class RunLock:
     """``run_dir/.scrnn-lock`` while a run writes into its folder: a second training into
     the same folder is refused; a lock whose process is gone (a kill) is taken over, and
@@ -551,6 +607,7 @@ class Trainer:
         self._best_step: int | None = None
         self._last_saved_val: float | None = None  # last.pt's own validation, if any
         self._bad_val: float | None = None
+        self._config_written: str | None = None
         self._val_windows = self._validation_windows()
         if ckpt is not None:
             self._restore(ckpt)
@@ -569,6 +626,7 @@ class Trainer:
             raise ConfigError(f"--resume {self.run_dir}: no {LAST} to resume from")
         ckpt = load_checkpoint(path)
         check_same_config(ckpt, self.run_cfg, ignore=RESUMABLE_KEYS)
+        check_config_file(self.run_dir / CONFIG, ckpt, self.run_cfg)
         saved_world = ckpt.get("world_size", 1)
         if saved_world != self.dist.world_size:
             raise ConfigError(
@@ -614,6 +672,8 @@ class Trainer:
             world_size=self.dist.world_size,
         )  # fmt: skip
         atomic_save(ckpt, self.run_dir / name)
+        if name == LAST:
+            self._write_config()
         if name == BEST:
             self._best_step = self.step
 
@@ -762,9 +822,18 @@ class Trainer:
             "parameters": sum(p.numel() for p in self.model.parameters()),
             "training_recordings": len(self.data.sequences),
         }
-        write_text(self.run_dir / "config.json", self.run_cfg.to_json(), "run folder")
+        if self.fresh_start:  # a resumed run's file follows its last.pt (save)
+            self._write_config()
         write_text(self.run_dir / "meta.json", json.dumps(meta, indent=1), "run folder")
         write_text(self.run_dir / "stats.json", json.dumps(self.stats.to_dict()), "run folder")
+
+    def _write_config(self) -> None:
+        """config.json: the config of last.pt (a run killed before its first checkpoint
+        leaves the file as its last.pt has it)."""
+        text = self.run_cfg.to_json()
+        if text != self._config_written:
+            write_text(self.run_dir / CONFIG, text, "run folder")
+            self._config_written = text
 
     def _rewrite_log(self) -> None:
         text = "".join(json.dumps(row) + "\n" for row in self.log_rows)

@@ -249,6 +249,67 @@ def test_resume_applies_and_says_a_flag_that_may_change(capsys, trained, tmp_pat
     assert load_checkpoint(run_dir / LAST)["step"] == 4
 
 
+def edit_config(run_dir: Path, section: str, key: str, value) -> bytes:
+    config = json.loads((run_dir / "config.json").read_text())
+    config[section][key] = value
+    (run_dir / "config.json").write_text(json.dumps(config, indent=2))
+    return (run_dir / "config.json").read_bytes()
+
+
+def test_resume_refuses_an_edited_config_file_naming_the_keys(capsys, trained, tmp_path):
+    """--resume takes the config from last.pt and rewrites config.json: an edit of the
+    file is refused rather than lost; the flags it names make the change."""
+    run_dir = tmp_path / "run"
+    shutil.copytree(trained, run_dir)
+    edit_config(run_dir, "train", "iterations", 5)
+    edited = edit_config(run_dir, "model", "hidden_size", 32)
+    before = snapshot(run_dir)
+    code, _, err = run_cli(capsys, "train", "--resume", run_dir, "--quiet")
+    assert code == 2
+    path = run_dir / "config.json"
+    assert err == (
+        f"scrnn train: error: {path}: edited since the run wrote it (model.hidden_size is 32 "
+        "in the file, 16 in the run; train.iterations is 5 in the file, 3 in the run); a "
+        "resumed run takes its config from last.pt and rewrites this file, so the edit would "
+        "be lost. To make the change, resume with --set train.iterations=5 or train a new run "
+        f"for model.hidden_size (--config {path} --out NEW); else undo the edit\n"
+    )
+    assert snapshot(run_dir) == before and path.read_bytes() == edited
+    edit_config(run_dir, "model", "hidden_size", 16)  # the edit a resume can make
+    code, _, err = run_cli(capsys, "train", "--resume", run_dir, "--quiet")
+    assert code == 2 and "--set train.iterations=5 or" not in err
+    assert err.endswith("To make the change, resume with --set train.iterations=5; else undo "
+                        "the edit\n")  # fmt: skip
+    code, stdout, err = run_cli(capsys, "train", "--resume", run_dir, "--set",
+                                "train.iterations=5", "--quiet")  # fmt: skip
+    assert code == 0, err
+    assert f"run folder: {run_dir} (step 5, " in stdout
+    assert json.loads(path.read_text())["train"]["iterations"] == 5
+
+
+def test_a_resumed_run_stopped_before_its_checkpoint_leaves_config_json_as_last_pt(
+    capsys, trained, tmp_path, monkeypatch
+):
+    """The file follows last.pt: a resume stopped before its first checkpoint resumes
+    again without a word about the file."""
+    from scrnn_lite import train as train_module
+
+    run_dir = tmp_path / "run"
+    shutil.copytree(trained, run_dir)
+    config = (run_dir / "config.json").read_bytes()
+
+    def stop(self):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(train_module.Trainer, "train_step", stop)
+    code, _, err = run_cli(capsys, "train", "--resume", run_dir, "--iterations", "5", "--quiet")
+    assert code == 130
+    assert (run_dir / "config.json").read_bytes() == config
+    monkeypatch.undo()
+    code, _, err = run_cli(capsys, "train", "--resume", run_dir, "--quiet")
+    assert code == 0, err
+
+
 @pytest.mark.parametrize("flag, key", [(["--hidden-size", "0"], "hidden_size"),
                                        (["--iterations", "-1"], "iterations"),
                                        (["--set", "train.lr_decay_every=0"], "lr_decay_every"),
