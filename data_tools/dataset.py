@@ -57,3 +57,21 @@ def open_dataset(spec: str | os.PathLike, seed: int = 0) -> H36MDataset | Memory
     if str(spec) == "synthetic":
         return synthetic_dataset(seed)
     return H36MDataset(spec)
+
+
+# what the protocol and the training read of a dataset
+DATASET_METHODS = ("subjects", "actions", "has", "load", "iter_recordings")
+
+
+def as_dataset(spec, seed: int = 0) -> RecordingSet:
+    """A dataset as given, or the one a name opens (:func:`open_dataset`: a data folder or
+    ``"synthetic"``); anything else is a DataError saying what was expected."""
+    if isinstance(spec, str | os.PathLike):
+        return open_dataset(spec, seed)
+    missing = [m for m in DATASET_METHODS if not hasattr(spec, m)]
+    if missing:
+        raise DataError(
+            "dataset must be a dataset (data_tools.dataset.open_dataset), a data folder or "
+            f"'synthetic'; got {type(spec).__name__}, which has no {', '.join(missing)}"
+        )
+    return spec

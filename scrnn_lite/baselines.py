@@ -51,7 +51,7 @@ class ZeroVelocity(Predictor):
     min_observed = 1
 
     def forward(self, observed, horizon, teacher=None, return_attention=False):
-        self.check_inputs(observed, horizon)
+        observed, horizon, _ = self.prepare_inputs(observed, horizon)
         B, _, D = observed.shape
         out = observed[:, -1:].expand(B, horizon, D).clone()  # [B, horizon, 99]
         return (out, None) if return_attention else out
@@ -69,7 +69,7 @@ class DampedVelocity(Predictor):
     name = "damped-velocity"
 
     def forward(self, observed, horizon, teacher=None, return_attention=False):
-        self.check_inputs(observed, horizon)
+        observed, horizon, _ = self.prepare_inputs(observed, horizon)
         a = self.config.damping
         v = observed[:, -1] - observed[:, -2]  # [B, 99], the last observed velocity
         n = torch.arange(1, horizon + 1, dtype=observed.dtype, device=observed.device)

@@ -387,3 +387,16 @@ class RunConfig(_Serializable):
             ModelConfig.from_dict(d.get("model", {}), f"{where} [model]"),
             TrainConfig.from_dict(d.get("train", {}), f"{where} [train]"),
         )
+
+
+def as_run_config(run, where: str = "run") -> RunConfig:
+    """``run`` as a :class:`RunConfig`: itself, or read from its dict (the form of a run's
+    ``config.json``); anything else is a ConfigError saying what was expected."""
+    if isinstance(run, RunConfig):
+        return run
+    if isinstance(run, dict):
+        return RunConfig.from_dict(run, where=where)
+    raise ConfigError(
+        f"{where}: expected a RunConfig (e.g. RunConfig(model_config('scrnn'), TrainConfig())) "
+        f"or its dict, got {type(run).__name__}"
+    )

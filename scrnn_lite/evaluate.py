@@ -12,6 +12,7 @@ in eval mode without gradients, un-normalise.
 from __future__ import annotations
 
 import json
+import operator
 from collections.abc import Iterable
 from dataclasses import dataclass
 from importlib import resources
@@ -21,7 +22,9 @@ import numpy as np
 import torch
 
 from data_tools import protocol
+from data_tools.dataset import as_dataset
 from data_tools.normalization import NormStats
+from data_tools.skeleton import FRAME_DIM
 
 from . import threads
 from .checkpoint import load_checkpoint, load_model_state
@@ -36,25 +39,30 @@ HORIZON_SETS = {
 }
 
 
-def horizons(spec: str | Iterable[int]) -> tuple[int, ...]:
-    """``"short"`` (80-400 ms), ``"long"`` (560-1000 ms), ``"all"``, or explicit ms."""
+def horizons(spec: str | int | Iterable[int], flag: str = "--horizons") -> tuple[int, ...]:
+    """``"short"`` (80-400 ms), ``"long"`` (560-1000 ms), ``"all"``, or explicit ms (one
+    number, a list, or text like ``"80,400"``). ``flag`` names the argument in errors."""
+    usage = "use short, long, all or horizons in ms like 80,160,400"
     if isinstance(spec, str):
         if spec in HORIZON_SETS:
             return HORIZON_SETS[spec]
         try:
             spec = [int(v) for v in spec.split(",")]
         except ValueError:
-            raise ConfigError(
-                f"--horizons {spec!r}: use short, long, all or a list like 80,160,400"
-            ) from None
-    out = tuple(int(v) for v in spec)
+            raise ConfigError(f"{flag} {spec!r}: {usage}") from None
+    if isinstance(spec, int | np.integer):
+        spec = [spec]
+    try:
+        out = tuple(operator.index(v) for v in spec)
+    except TypeError:
+        raise ConfigError(f"{flag} {spec!r}: {usage}") from None
     reach = protocol.N_FUTURE * protocol.FRAME_MS  # the ground truth of a window, in ms
     for ms in out:
         if ms % protocol.FRAME_MS or ms < protocol.FRAME_MS:
-            raise ConfigError(f"--horizons: horizon {ms} ms is not a multiple of 40 ms (25 Hz)")
+            raise ConfigError(f"{flag}: horizon {ms} ms is not a multiple of 40 ms (25 Hz)")
         if ms > reach:
             raise ConfigError(
-                f"--horizons: horizon {ms} ms is past the {reach} ms of ground truth of a "
+                f"{flag}: horizon {ms} ms is past the {reach} ms of ground truth of a "
                 f"window ({protocol.N_FUTURE} frames); choose horizons from 40 to {reach} ms"
             )
     return out
@@ -77,11 +85,23 @@ class ModelPredictor:
     def __init__(
         self,
         model: torch.nn.Module,
-        stats: NormStats,
+        stats: NormStats | dict,
         device: str | torch.device = "cpu",
         batch_size: int = 256,
         name: str = "",
     ):
+        if not isinstance(model, torch.nn.Module):
+            raise ConfigError(
+                f"ModelPredictor: model must be a torch model (build_model, load_run), got "
+                f"{type(model).__name__}"
+            )
+        if isinstance(stats, dict):
+            stats = NormStats.from_dict(stats)
+        if not isinstance(stats, NormStats):
+            raise ConfigError(
+                "ModelPredictor: stats must be the NormStats the model was trained with (a "
+                f"run's stats.json, or load_run(...).stats), got {type(stats).__name__}"
+            )
         self.model, self.stats = model, stats
         self.device = torch.device(device)
         self.batch_size = batch_size
@@ -101,10 +121,11 @@ class ModelPredictor:
 
         ``observed`` [W, T_obs, 99] may be longer than the model's ``n_observed``: the
         model sees the last ``n_observed`` frames."""
+        observed = raw_frames(observed)
         # a model trained on T observed frames reads the last T of the protocol's 50
         T = getattr(getattr(self.model, "config", None), "n_observed", None)
-        if T is not None and np.shape(observed)[1] > T:
-            observed = np.asarray(observed)[:, -T:]  # [W, T, 99]
+        if T is not None and observed.shape[1] > T:
+            observed = observed[:, -T:]  # [W, T, 99]
         was_training = self.model.training
         self.model.eval()
         outs, records = [], []
@@ -125,6 +146,22 @@ class ModelPredictor:
         finally:
             self.model.train(was_training)
         return np.concatenate(outs), records
+
+
+def raw_frames(observed) -> np.ndarray:
+    """Observed raw frames [W, T, 99] as a float64 array (a tensor or a list is fine)."""
+    if isinstance(observed, torch.Tensor):
+        observed = observed.detach().cpu().numpy()
+    try:
+        observed = np.asarray(observed, dtype=np.float64)
+    except (TypeError, ValueError) as e:
+        raise ConfigError(f"observed must be raw frames [W, T, 99] of numbers ({e})") from None
+    if observed.ndim != 3 or observed.shape[-1] != FRAME_DIM:
+        raise ConfigError(
+            f"observed must be raw frames [W, T, {FRAME_DIM}] ({FRAME_DIM} values per frame), "
+            f"got shape {observed.shape}"
+        )
+    return observed
 
 
 def zero_velocity_predictor() -> protocol.Predictor:
@@ -198,10 +235,34 @@ def evaluate(
 ) -> dict[str, protocol.ProtocolResult]:
     """Score ``predictor`` with the protocol on ``subject``: the Euler-angle error (rad,
     the paper's "mean angle error") and MPJPE (mm), keyed ``"euler"`` and ``"mpjpe_mm"``.
-    The table row is ``name``, else the predictor's own ``name``."""
-    w = protocol_windows or protocol.load_windows(dataset, subject, actions, windows)
+    The table row is ``name``, else the predictor's own ``name``.
+
+    ``dataset`` may be a dataset, a data folder or ``"synthetic"``; ``horizons_ms`` what
+    :func:`horizons` reads (``"short"``, ``80``, ``(80, 400)``)."""
+    check_predictor(predictor)
+    hz = horizons(horizons_ms, "horizons_ms")
+    if isinstance(actions, str):
+        actions = [actions]
+    w = protocol_windows or protocol.load_windows(as_dataset(dataset), subject, actions, windows)
     name = name or getattr(predictor, "name", "")
-    return protocol.score(predictor, w, tuple(horizons_ms), metrics, name=name)
+    return protocol.score(predictor, w, hz, metrics, name=name)
+
+
+def check_predictor(predictor) -> None:
+    """A protocol predictor maps raw frames to raw frames: a bare torch model works on
+    normalised ones, so it is refused, naming what wraps it."""
+    if isinstance(predictor, torch.nn.Module):
+        raise ConfigError(
+            f"evaluate: {type(predictor).__name__} is a torch model, which works on "
+            "normalised frames; give a predictor of raw frames: ModelPredictor(model, stats) "
+            "with the run's statistics, or load_run(run_folder).predictor()"
+        )
+    if not callable(predictor):
+        raise ConfigError(
+            "evaluate: predictor must be a callable (observed [W, T, 99], horizon) -> [W, "
+            f"horizon, 99], e.g. zero_velocity_predictor() or load_run(...).predictor(); got "
+            f"{type(predictor).__name__}"
+        )
 
 
 # the top-level keys of a protocol result in ``expected/`` (and nothing else)

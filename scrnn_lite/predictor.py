@@ -14,11 +14,14 @@ ground-truth future frames replace the fed-back predictions, ``x~_{n-1} := x^_{n
 
 from __future__ import annotations
 
+import operator
 from dataclasses import dataclass, field
 
 import numpy as np
 import torch
 from torch import nn
+
+from data_tools.skeleton import FRAME_DIM
 
 from .config import ModelConfig
 from .errors import ConfigError
@@ -78,7 +81,7 @@ class Predictor(nn.Module):
         With ``return_attention`` also returns the :class:`AttentionRecord` (``None`` for
         the models that do not attend).
         """
-        self.check_inputs(observed, horizon, teacher)
+        observed, horizon, teacher = self.prepare_inputs(observed, horizon, teacher)
         F = self.mapping.select(observed)  # [B, T, d]: row j is the paper's F(:, j)
         feed_truth = teacher is not None and self.config.decoder_feed == "ground_truth"
         teacher_pose = self.mapping.select(teacher) if feed_truth else None  # [B, horizon, d]
@@ -90,10 +93,44 @@ class Predictor(nn.Module):
         """The model in its own dims: [B, T, d] -> ([B, horizon, d], record or None)."""
         raise NotImplementedError
 
+    def prepare_inputs(self, observed, horizon, teacher=None):
+        """The inputs as the model computes with them: arrays (numpy, lists) become
+        tensors, of the model's dtype and on its device (float64 frames into a float32
+        model are the usual case); then :meth:`check_inputs`. Returns
+        ``(observed, horizon, teacher)``."""
+        observed = self._as_frames(observed, "observed")
+        teacher = None if teacher is None else self._as_frames(teacher, "teacher")
+        try:
+            horizon = operator.index(horizon)
+        except TypeError:
+            raise ConfigError(
+                f"horizon must be a whole number of frames, got {horizon!r}"
+            ) from None
+        self.check_inputs(observed, horizon, teacher)
+        return observed, horizon, teacher
+
+    def _as_frames(self, x, name: str) -> torch.Tensor:
+        if not isinstance(x, torch.Tensor):
+            try:
+                x = torch.as_tensor(np.asarray(x))
+            except (TypeError, ValueError, RuntimeError) as e:
+                raise ConfigError(
+                    f"{name} must be frames [B, T, {FRAME_DIM}] (a tensor or an array of "
+                    f"numbers), got {type(x).__name__} ({e})"
+                ) from None
+        p = next(self.parameters(), None)
+        dtype = p.dtype if p is not None else x.dtype
+        if not dtype.is_floating_point:  # a parameterless model given integer frames
+            dtype = torch.get_default_dtype()
+        return x.to(dtype=dtype, device=p.device if p is not None else x.device)
+
     def check_inputs(self, observed, horizon, teacher=None) -> None:
         """Shapes a user can get wrong, named in the message."""
-        if observed.dim() != 3:
-            raise ConfigError(f"observed must be [B, T, 99], got shape {tuple(observed.shape)}")
+        if observed.dim() != 3 or observed.shape[-1] != FRAME_DIM:
+            raise ConfigError(
+                f"observed must be [B, T, {FRAME_DIM}] ({FRAME_DIM} values per frame: the "
+                f"exponential maps of data_tools.skeleton), got shape {tuple(observed.shape)}"
+            )
         if observed.shape[1] < self.min_observed:
             raise ConfigError(
                 f"{type(self).__name__} needs at least {self.min_observed} observed frames, "
@@ -101,6 +138,12 @@ class Predictor(nn.Module):
             )
         if horizon < 1:
             raise ConfigError(f"horizon must be >= 1, got {horizon}")
+        if teacher is not None and (teacher.dim() != 3 or teacher.shape[-1] != FRAME_DIM
+                                    or teacher.shape[0] != observed.shape[0]):  # fmt: skip
+            raise ConfigError(
+                f"teacher must be [B, horizon, {FRAME_DIM}] with the B of observed "
+                f"({observed.shape[0]}), got shape {tuple(teacher.shape)}"
+            )
         if teacher is not None and teacher.shape[1] < horizon - 1:
             raise ConfigError(
                 f"teacher has {teacher.shape[1]} frames; horizon {horizon} needs at least "

@@ -37,7 +37,7 @@ import numpy as np
 import torch
 import torch.distributed as dist
 
-from data_tools.dataset import open_dataset
+from data_tools.dataset import as_dataset, open_dataset
 from data_tools.errors import DataError
 from data_tools.normalization import NormStats, compute_stats
 from data_tools.protocol import load_windows
@@ -52,7 +52,7 @@ from .checkpoint import (
     load_model_state,
     make_checkpoint,
 )
-from .config import RESUMABLE_KEYS, RunConfig, objective_of
+from .config import RESUMABLE_KEYS, RunConfig, as_run_config, objective_of
 from .errors import ConfigError, RunFileWarning, TrainingStopped
 from .evaluate import ModelPredictor, evaluate, model_horizons
 from .losses import geodesic_loss, training_loss, weighted_gram_loss
@@ -535,6 +535,7 @@ class Trainer:
         on_validation: Callable[[int, float], None] | None = None,
         overwrite: bool = False,
     ):
+        run = as_run_config(run)
         self.run_cfg, self.cfg = run, run.train
         self.run_dir = check_output_folder(run_dir, "run folder")
         self.progress = progress
@@ -582,7 +583,7 @@ class Trainer:
         cfg = self.cfg
         if dataset is None:
             dataset = open_dataset(cfg.data, seed=cfg.synthetic_seed)
-        self.dataset = dataset
+        self.dataset = as_dataset(dataset, seed=cfg.synthetic_seed)
         ckpt = self._resume_checkpoint() if resume else None
         if ckpt is not None:
             self.stats = NormStats.from_dict(ckpt["stats"])
@@ -950,9 +951,10 @@ def train(
 ) -> TrainResult:
     """Train ``run`` into ``run_dir`` (or continue it with ``resume=True``).
 
-    ``dataset`` (a :class:`~data_tools.h36m.H36MDataset` or an in-memory dataset)
-    replaces ``run.train.data``; a folder that holds a run is refused unless ``resume``
-    or ``overwrite``.
+    ``run`` is a :class:`~scrnn_lite.config.RunConfig` or its dict; ``dataset`` (a
+    :class:`~data_tools.h36m.H36MDataset`, an in-memory dataset, a data folder or
+    ``"synthetic"``) replaces ``run.train.data``; a folder that holds a run is refused
+    unless ``resume`` or ``overwrite``.
     """
     trainer = Trainer(run, run_dir, resume=resume, progress=progress, dataset=dataset,
                       overwrite=overwrite)  # fmt: skip

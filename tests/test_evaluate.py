@@ -247,3 +247,104 @@ def test_a_misspelled_action_is_an_error_naming_it():
         load_windows(data, 5, ["walkin"])
     # a known action the dataset lacks is unscored, with the reason, not an error
     assert "smoking" in load_windows(data, 5, ["walking", "smoking"]).unscored
+
+
+# --- the arguments people give -------------------------------------------------------
+
+MODELS = ["scrnn", "resgru", "zero-velocity", "damped-velocity"]
+
+
+def tiny_model(name: str):
+    changes = {"hidden_size": 8} if name in ("scrnn", "resgru") else {}
+    return build_model(model_config(name, n_observed=10, **changes))
+
+
+@pytest.mark.parametrize("name", MODELS)
+@pytest.mark.parametrize("width", [98, 96, 100])
+def test_a_model_refuses_frames_of_other_than_99_values(name, width):
+    model = tiny_model(name)
+    with pytest.raises(ConfigError) as refused:
+        model(torch.zeros(2, 10, width), 4)
+    assert str(refused.value) == (
+        "observed must be [B, T, 99] (99 values per frame: the exponential maps of "
+        f"data_tools.skeleton), got shape (2, 10, {width})"
+    )
+
+
+def test_a_teacher_of_other_than_99_values_is_refused():
+    with pytest.raises(ConfigError, match=r"teacher must be \[B, horizon, 99\] with the B of "
+                                          r"observed \(2\), got shape \(2, 4, 98\)"):  # fmt: skip
+        tiny_model("scrnn")(torch.zeros(2, 10, 99), 4, torch.zeros(2, 4, 98))
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_numpy_float64_frames_into_a_model_are_its_own_dtype(name, windows):
+    """The protocol's frames are float64 numpy: a model takes them as tensors of its
+    weights' dtype (a model without weights, of the frames' own)."""
+    model = tiny_model(name)
+    frames = windows.actions["walking"].observed[:, -10:] / 10  # float64 numpy [8, 10, 99]
+    weights = list(model.parameters())
+    dtype = weights[0].dtype if weights else torch.float64
+    want = model(torch.as_tensor(frames, dtype=dtype), 4)
+    got = model(frames, np.int64(4))
+    assert got.dtype == dtype and torch.equal(got, want)
+    assert torch.equal(model(torch.as_tensor(frames), 4), want)  # a float64 tensor too
+
+
+def test_a_horizon_that_is_no_whole_number_is_refused():
+    with pytest.raises(ConfigError, match=r"horizon must be a whole number of frames, got 2.5"):
+        tiny_model("scrnn")(torch.zeros(1, 10, 99), 2.5)
+
+
+def test_model_predictor_refuses_raw_frames_of_other_than_99_values(stats):
+    predictor = ModelPredictor(tiny_model("scrnn"), stats)
+    with pytest.raises(ConfigError) as refused:
+        predictor(np.zeros((2, 50, 96)), 4)
+    assert str(refused.value) == (
+        "observed must be raw frames [W, T, 99] (99 values per frame), got shape (2, 50, 96)"
+    )
+
+
+def test_evaluate_takes_a_dataset_name_and_horizons_as_people_write_them(dataset):
+    zv = zero_velocity_predictor()
+    want = evaluate(zv, dataset, horizons_ms=protocol.SHORT_TERM_MS)["euler"]
+    assert evaluate(zv, "synthetic", horizons_ms="short")["euler"].to_json() == want.to_json()
+    one = evaluate(zv, dataset, horizons_ms=80)["euler"]
+    assert one.horizons_ms == (80,) and one.average[80] == want.average[80]
+    assert evaluate(zv, dataset, horizons_ms="80,400")["euler"].horizons_ms == (80, 400)
+    with pytest.raises(ConfigError, match=r"^horizons_ms 'soon': use short, long, all or "):
+        evaluate(zv, dataset, horizons_ms="soon")
+
+
+def test_evaluate_of_a_bare_torch_model_names_what_wraps_it(dataset):
+    with pytest.raises(ConfigError) as refused:
+        evaluate(tiny_model("scrnn"), dataset)
+    assert str(refused.value) == (
+        "evaluate: FastSCRNN is a torch model, which works on normalised frames; give a "
+        "predictor of raw frames: ModelPredictor(model, stats) with the run's statistics, or "
+        "load_run(run_folder).predictor()"
+    )
+    with pytest.raises(ConfigError, match=r"evaluate: predictor must be a callable .* got str"):
+        evaluate("zero-velocity", dataset)
+
+
+def test_evaluate_of_something_that_is_no_dataset_says_what_it_expected():
+    from data_tools.errors import DataError
+
+    with pytest.raises(DataError) as refused:
+        evaluate(zero_velocity_predictor(), 5)
+    assert str(refused.value) == (
+        "dataset must be a dataset (data_tools.dataset.open_dataset), a data folder or "
+        "'synthetic'; got int, which has no subjects, actions, has, load, iter_recordings"
+    )
+
+
+def test_model_predictor_refuses_what_is_no_model_and_reads_stats_from_a_dict(stats):
+    model = tiny_model("scrnn")
+    from_dict = ModelPredictor(model, stats.to_dict())
+    obs = np.zeros((1, 10, 99))
+    np.testing.assert_array_equal(from_dict(obs, 2), ModelPredictor(model, stats)(obs, 2))
+    with pytest.raises(ConfigError, match="ModelPredictor: model must be a torch model"):
+        ModelPredictor(zero_velocity_predictor(), stats)
+    with pytest.raises(ConfigError, match="ModelPredictor: stats must be the NormStats"):
+        ModelPredictor(model, [0.0, 1.0])

@@ -890,3 +890,28 @@ def test_a_training_that_cannot_start_leaves_no_folder_and_no_lock(tmp_path, dat
     with pytest.raises(ConfigError, match="no last.pt to resume from"):
         train(tiny_run(), tmp_path / "new" / "run", resume=True, progress=False, dataset=dataset)
     assert list(tmp_path.iterdir()) == []
+
+
+# --- the arguments people give -------------------------------------------------------
+
+
+def test_train_takes_a_config_dict_and_a_dataset_name(tmp_path, straight):
+    """``train(run.to_dict(), out, dataset="synthetic")``: the run of a RunConfig."""
+    run = tiny_run(**CASES["scrnn-sgd"][1])
+    result = train(run.to_dict(), tmp_path, progress=False, dataset="synthetic")
+    assert result.step == 6
+    assert (tmp_path / "config.json").read_text() == run.to_json()
+    assert_same_params(params(load_checkpoint(tmp_path / LAST)["model"]),
+                       params(load_checkpoint(straight["scrnn-sgd"] / LAST)["model"]))  # fmt: skip
+
+
+def test_train_of_what_is_no_config_or_dataset_says_what_it_expected(tmp_path, dataset):
+    with pytest.raises(ConfigError) as refused:
+        train("scrnn", tmp_path / "a", progress=False, dataset=dataset)
+    assert str(refused.value) == (
+        "run: expected a RunConfig (e.g. RunConfig(model_config('scrnn'), TrainConfig())) or "
+        "its dict, got str"
+    )
+    with pytest.raises(DataError, match=r"^dataset must be a dataset .* got list, which has no"):
+        train(tiny_run(), tmp_path / "b", progress=False, dataset=[1, 2])
+    assert list(tmp_path.iterdir()) == []
