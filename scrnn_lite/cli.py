@@ -17,7 +17,10 @@ exit with status 2.
 from __future__ import annotations
 
 import argparse
+import codecs
+import contextlib
 import dataclasses
+import io
 import json
 import os
 import re
@@ -740,7 +743,45 @@ def _kit_warnings(command: str):
     return show
 
 
+PRINT_ERRORS = "scrnn-print"
+
+
+def _encode_safely(err: UnicodeEncodeError) -> tuple[str | bytes, int]:
+    """A character the stream cannot encode: the bytes of a file name (which the system
+    decoded as surrogates) go out as they were; anything else as a backslash escape."""
+    chunk = err.object[err.start : err.end]
+    if all(0xDC80 <= ord(c) <= 0xDCFF for c in chunk):
+        return bytes(ord(c) - 0xDC00 for c in chunk), err.end
+    return codecs.backslashreplace_errors(err)
+
+
+codecs.register_error(PRINT_ERRORS, _encode_safely)
+
+
+@contextlib.contextmanager
+def printing_safely():
+    """stdout and stderr that never fail on a character their encoding lacks (a run folder
+    named in any script under an ASCII locale): the work is done by then, and a
+    UnicodeEncodeError would hide that it was."""
+    changed = []
+    for stream in (sys.stdout, sys.stderr):
+        if isinstance(stream, io.TextIOWrapper) and stream.errors != PRINT_ERRORS:
+            changed.append((stream, stream.errors))
+            stream.reconfigure(errors=PRINT_ERRORS)
+    try:
+        yield
+    finally:
+        for stream, errors in changed:
+            if not stream.closed:
+                stream.reconfigure(errors=errors)
+
+
 def main(argv: list[str] | None = None) -> int:
+    with printing_safely():
+        return _main(argv)
+
+
+def _main(argv: list[str] | None) -> int:
     args = build_parser().parse_args(argv)
     previous = warnings.showwarning
     warnings.showwarning = _kit_warnings(args.command)

@@ -12,7 +12,8 @@ something is wrong, what to do about it in plain words:
 - **widgets**: JupyterLab, ipywidgets and the widget front-end installed and matching.
 - **kernel**: the notebooks' kernel is this environment's Python.
 - **cache** and **data**: where the parse cache and the data are; whether Human3.6M is
-  found (``SCRNN_DATA`` for the notebooks, ``H36M_ROOT`` for the tests).
+  found (``SCRNN_DATA`` for the notebooks, ``H36M_ROOT`` for the tests), one recording
+  parsed to show that the files are what their names say.
 
 The exit status is 0 when every required check passes (optional ones only warn), 1 when
 one fails. ``--json`` prints the same as one JSON object, for an instructor collecting a
@@ -469,6 +470,8 @@ def check_kernel() -> Check:
             found[name] = _kernel_python(manager.get_kernel_spec(name))
         except NoSuchKernel:
             pass
+        except Exception as err:  # a kernel.json that is no JSON, or lacks its keys
+            return _broken_kernel(manager, name, err)
     details = {name: {"runs": runs, "this_environment": ok} for name, (runs, ok) in found.items()}
     start = f"{python_command()} -m jupyter lab"
     path_problem = _jupyter_on_path_problem()
@@ -507,6 +510,22 @@ def check_kernel() -> Check:
         f"Register this environment as a kernel: `{install}`, then choose '{KIT_KERNEL}' in "
         "each notebook (Kernel > Change Kernel).",
         details=details,
+    )
+
+
+def _broken_kernel(manager, name: str, err: Exception) -> Check:
+    """The kernel check when the kernelspec ``name`` cannot be read: the file named."""
+    folder = manager.find_kernel_specs().get(name)
+    spec = Path(folder) / "kernel.json" if folder else Path(f"kernels/{name}/kernel.json")
+    why = f"{type(err).__name__}: {err}".splitlines()[0]
+    install = f"{python_command()} -m ipykernel install --user --name {KIT_KERNEL}"
+    return Check(
+        "kernel",
+        "fail",
+        f"the kernelspec of '{name}' cannot be read: {spec} ({why})",
+        f"Repair or remove {shlex.quote(str(spec))} (Jupyter reads it to start the kernel "
+        f"'{name}'); to register this environment instead: `{install}`.",
+        details={"kernel": name, "file": str(spec)},
     )
 
 
@@ -586,6 +605,14 @@ def describe_data(variable: str) -> tuple[Status, str, str]:
                 f"Human3.6M'); point {variable} at that ROOT, {unset}."
             ),
         )
+    unreadable = _unreadable_recording(data, counts)
+    if unreadable is not None:
+        return (
+            "fail",
+            f"{variable}={value}: files named as recordings, but {unreadable}",
+            f"`scrnn data check {shlex.quote(value)}` lists every file that cannot be read; "
+            f"point {variable} at a Human3.6M folder of the exponential-map release, {unset}.",
+        )
     subjects = ", ".join(f"S{s} ({n})" for s, n in counts.items())
     summary = f"{variable}={value}: Human3.6M found, recordings of {subjects}"
     missing = [s for s in SUBJECTS if s not in counts]
@@ -597,6 +624,22 @@ def describe_data(variable: str) -> tuple[Status, str, str]:
             "pass `--subject` with one you have.",
         )
     return "ok", summary, ""
+
+
+def _unreadable_recording(data, counts: dict[int, int]) -> str | None:
+    """One recording parsed (of the test subject when there): None when it reads, else
+    the reader's message naming the file and line. Names alone say nothing of contents."""
+    from data_tools.errors import DataError
+    from data_tools.h36m import SUBS
+
+    subject = PROTOCOL_SUBJECT if PROTOCOL_SUBJECT in counts else next(iter(counts))
+    action, sub = next((a, k) for a in data.actions(subject) for k in SUBS
+                       if data.has(subject, a, k))  # fmt: skip
+    try:
+        data.read(subject, action, sub)
+    except DataError as err:
+        return str(err)
+    return None
 
 
 def check_data() -> Check:

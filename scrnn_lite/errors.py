@@ -13,3 +13,7 @@ class TrainingStopped(Exception):
 
 class RunFileWarning(UserWarning):
     """A file of a run folder was repaired (a log line cut short by a kill)."""
+
+
+class PackageWarning(UserWarning):
+    """An optional part of the work is skipped: a package it needs does not import."""

@@ -53,7 +53,7 @@ from .checkpoint import (
     make_checkpoint,
 )
 from .config import RESUMABLE_KEYS, RunConfig, as_run_config, objective_of
-from .errors import ConfigError, RunFileWarning, TrainingStopped
+from .errors import ConfigError, PackageWarning, RunFileWarning, TrainingStopped
 from .evaluate import ModelPredictor, evaluate, model_horizons
 from .losses import geodesic_loss, training_loss, weighted_gram_loss
 from .outputs import TMP_PREFIX, append_line, atomic_output, check_output_folder, write_text
@@ -522,6 +522,21 @@ def _alive(pid: int) -> bool:
     return True
 
 
+def can_draw() -> bool:
+    """Whether the loss curve can be drawn; said at the start, not after the training."""
+    try:
+        import matplotlib.figure  # noqa: F401
+    except ImportError as e:
+        warnings.warn(
+            f"matplotlib does not import ({e}): the run trains, but without its loss.png; "
+            "install matplotlib to have it drawn",
+            PackageWarning,
+            stacklevel=3,
+        )
+        return False
+    return True
+
+
 class Trainer:
     """One training run. ``run()`` trains to ``config.train.iterations`` steps."""
 
@@ -549,6 +564,7 @@ class Trainer:
         self.fresh_start = not resume
         self.lock = RunLock(self.run_dir)
         made = self._claim_folder(overwrite) if self.dist.is_main else []
+        self._draws = self.dist.is_main and can_draw()
         try:
             self._prepare(run, dataset, resume)
         except BaseException:
@@ -850,7 +866,7 @@ class Trainer:
                 metrics["val"] = last_val_row["val"]
             write_text(self.run_dir / "metrics.json", json.dumps(metrics, indent=1), "run folder")
         rows = [r for r in self.log_rows if "loss" in r or "val_error" in r]
-        if rows:
+        if rows and self._draws:
             # a Figure outside pyplot: the caller's backend and figures are left alone (a
             # notebook that trains goes on drawing inline)
             from matplotlib.figure import Figure

@@ -330,6 +330,23 @@ def test_kernel_of_another_environment_fails_with_the_install_command(
     assert k["details"]["python3"] == {"runs": str(other), "this_environment": False}
 
 
+def test_a_kernelspec_that_is_no_json_fails_naming_its_file(monkeypatch, tmp_path, capsys):
+    spec = tmp_path / "jp" / "kernels" / "python3" / "kernel.json"
+    spec.parent.mkdir(parents=True)
+    spec.write_text('{"argv": ["python",')
+    monkeypatch.setenv("JUPYTER_PATH", str(tmp_path / "jp"))
+    status, checks = run(capsys=capsys)
+    assert status == 1
+    k = checks["kernel"]
+    assert k["status"] == "fail"
+    assert k["summary"] == (
+        f"the kernelspec of 'python3' cannot be read: {spec} (JSONDecodeError: Expecting "
+        "value: line 1 column 20 (char 19))"
+    )
+    assert k["fix"].startswith(f"Repair or remove {spec} (Jupyter reads it to start the kernel")
+    assert checks["cache"]["status"] == "ok"  # the checks after it still ran
+
+
 def test_kernel_whose_python_is_gone_fails(monkeypatch, tmp_path):
     write_kernel(tmp_path / "jp", "python3", str(tmp_path / "deleted-env" / "python"))
     monkeypatch.setenv("JUPYTER_PATH", str(tmp_path / "jp"))
@@ -414,6 +431,27 @@ def test_data_folder_without_recordings_fails(monkeypatch, tmp_path, capsys):
     status, checks = run(capsys=capsys)
     assert status == 1
     assert f"SCRNN_DATA={tmp_path / 'h3.6m'}: no recordings found" in checks["data"]["summary"]
+
+
+def test_data_folder_of_files_named_as_recordings_but_holding_none_fails(
+    monkeypatch, tmp_path, capsys
+):
+    """The names are right, the contents are not: one file is parsed, and named."""
+    root = tmp_path / "h3.6m"
+    for subject in (1, 5):
+        (root / f"S{subject}").mkdir(parents=True)
+        for name in ("walking_1.txt", "eating_2.txt"):
+            (root / f"S{subject}" / name).write_text("<html>not found</html>\n")
+    monkeypatch.setenv("SCRNN_DATA", str(root))
+    status, checks = run(capsys=capsys)
+    assert status == 1
+    d = checks["data"]
+    assert d["status"] == "fail"
+    assert d["summary"].startswith(
+        f"notebooks: SCRNN_DATA={root}: files named as recordings, but "
+        f"{root / 'S5' / 'walking_1.txt'}, line 1: line has 1 values, expected 99; tests: "
+    )
+    assert d["fix"].startswith(f"`scrnn data check {root}` lists every file that cannot be read")
 
 
 def test_data_folder_is_found_with_its_subjects(monkeypatch, tmp_path, capsys):

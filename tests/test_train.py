@@ -805,11 +805,9 @@ def test_a_training_still_loading_its_data_keeps_a_second_one_out(tmp_path, caps
     from scrnn_lite.cli import main
 
     out, loading, go = tmp_path / "race", tmp_path / "loading", tmp_path / "go"
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(REPO),
-           os.environ.get("PYTHONPATH")])), "MPLBACKEND": "Agg"}  # fmt: skip
     first = subprocess.Popen(
         [sys.executable, "-c", SLOW_TRAINING, str(loading), str(go), *CLI_TINY, "--out", str(out)],
-        env=env, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        env=kit_env(), cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
     )  # fmt: skip
     try:
         for _ in range(1200):
@@ -915,3 +913,79 @@ def test_train_of_what_is_no_config_or_dataset_says_what_it_expected(tmp_path, d
     with pytest.raises(DataError, match=r"^dataset must be a dataset .* got list, which has no"):
         train(tiny_run(), tmp_path / "b", progress=False, dataset=[1, 2])
     assert list(tmp_path.iterdir()) == []
+
+
+# --- the environment a training meets ------------------------------------------------
+
+
+def kit_env(**changes) -> dict[str, str]:
+    """This environment, with this checkout's packages first and ``changes``."""
+    path = os.pathsep.join(filter(None, [str(REPO), os.environ.get("PYTHONPATH")]))
+    return {**os.environ, "PYTHONPATH": path, "MPLBACKEND": "Agg", **changes}
+
+
+# `scrnn ...` where matplotlib is not installed, as Python finds it then
+WITHOUT_MATPLOTLIB = textwrap.dedent(
+    """
+    import sys
+
+    class NotInstalled:
+        def find_spec(self, name, path=None, target=None):
+            if name.split(".")[0] == "matplotlib":
+                raise ModuleNotFoundError(f"No module named {name!r}", name=name)
+
+    sys.meta_path.insert(0, NotInstalled())
+    from scrnn_lite.cli import main
+
+    sys.exit(main(sys.argv[1:]))
+    """
+)
+
+
+def test_training_without_matplotlib_runs_to_the_end_without_its_picture(tmp_path):
+    """Said once at the start; the run and its checkpoints are all there."""
+    out = tmp_path / "run"
+    done = subprocess.run([sys.executable, "-c", WITHOUT_MATPLOTLIB, *CLI_TINY, "--out", str(out)],
+                          env=kit_env(), cwd=tmp_path, capture_output=True, text=True,
+                          timeout=300)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert done.stderr == (
+        "scrnn train: warning: matplotlib does not import (No module named 'matplotlib'): the "
+        "run trains, but without its loss.png; install matplotlib to have it drawn\n"
+    )
+    assert done.stdout.startswith(f"run folder: {out} (step 3, best validation ")
+    assert sorted(p.name for p in out.iterdir()) == sorted(
+        [LAST, BEST, "config.json", "meta.json", "stats.json", "log.jsonl", "metrics.json"]
+    )
+
+
+def test_a_run_folder_named_in_any_script_is_printed_under_an_ascii_locale(tmp_path):
+    """LANG=C without UTF-8 mode: the name's bytes go out as they came in."""
+    env = kit_env(LC_ALL="C", LANG="C", PYTHONUTF8="0", PYTHONCOERCECLOCALE="0",
+                  SCRNN_CACHE="off")  # fmt: skip
+    env.pop("PYTHONIOENCODING", None)
+    done = subprocess.run([sys.executable, "-m", "scrnn_lite.cli", *CLI_TINY, "--out",
+                           "runs/été"], env=env, cwd=tmp_path, capture_output=True,
+                          timeout=300)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.startswith("run folder: runs/été (step 3, ".encode())
+    assert (tmp_path / "runs" / "été" / LAST).is_file()
+
+
+def test_a_name_stdout_cannot_encode_is_printed_escaped(tmp_path, monkeypatch):
+    """The training is done when its folder is printed: the print must not fail."""
+    import io
+
+    from scrnn_lite.cli import main
+
+    raw = io.BytesIO()
+    stdout = io.TextIOWrapper(raw, encoding="ascii")
+    monkeypatch.setattr(sys, "stdout", stdout)
+    assert main([*CLI_TINY, "--out", str(tmp_path / "été")]) == 0
+    stdout.flush()
+    assert (
+        raw.getvalue()
+        .decode("ascii")
+        .startswith(f"run folder: {tmp_path}/\\xe9t\\xe9 (step 3, best validation ")
+    )
+    assert stdout.errors == "strict"  # the stream is handed back as it was
