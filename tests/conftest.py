@@ -1,5 +1,5 @@
-"""Shared fixtures: an isolated parse cache, the real data (when H36M_ROOT names it) and
-small recording files written on the fly."""
+"""Shared fixtures: an isolated parse cache, the real data (when H36M_ROOT names it),
+small recording files written on the fly, and folders that may not be read or written."""
 
 from __future__ import annotations
 
