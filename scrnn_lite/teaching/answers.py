@@ -38,7 +38,7 @@ from data_tools.dataset import synthetic_dataset
 from data_tools.errors import DataError
 from data_tools.h36m import H36MDataset, RecordingSet
 
-from . import threads
+from .. import threads
 
 DATA_ENV = "SCRNN_DATA"
 PASS_MARK = "\u2713"  # check mark
@@ -166,7 +166,7 @@ def lesson_checkpoints(data: LessonData) -> list[str]:
     others load by name with ``load_pretrained``). Without a Human3.6M checkpoint the
     synthetic ones stand in, and a line says that their scores on real motion say
     little. Prints which it took."""
-    from .pretrained import list_pretrained
+    from ..pretrained import list_pretrained
 
     entries = list_pretrained()
     chosen = [e for e in entries if _trained_on_synthetic(e) != data.real]
@@ -648,7 +648,7 @@ def check_skeleton_attention(fn: Callable) -> CheckResult:
     :class:`~scrnn_lite.attention.SkeletonAttention` ``att`` (its ``U_eh, U_ef, b_e,
     w_e, tau``), ``h_prev`` [B, H] and ``F`` [B, T, d]: ``alpha_e`` [B, T], ``h_a``
     [B, d] (the mean over T), against ``att(h_prev, F)``."""
-    from .attention import SkeletonAttention
+    from ..attention import SkeletonAttention
 
     def att(H, d, a_e, tau, seed):
         return _seeded_module(lambda: SkeletonAttention(H, d, a_e, tau, "mean_T"), seed)
@@ -695,7 +695,7 @@ def check_joint_attention(fn: Callable) -> CheckResult:
     :class:`~scrnn_lite.attention.JointAttention` ``att`` (``U_cb, U_cm, b_c, w_c,
     tau``; the shared bias, time sums) and joint maps ``M`` [B, K, 3, T+1]: zero
     diagonal, each row summing to 1 over l != k, against ``att(M)``."""
-    from .attention import JointAttention
+    from ..attention import JointAttention
 
     def att(K, a_c, tau, seed):
         return _seeded_module(lambda: JointAttention(K, a_c, tau, "sum", "shared"), seed)
@@ -749,7 +749,7 @@ def check_co_attention_context(fn: Callable) -> CheckResult:
     skeleton weights ``alpha_e`` [B, T], joint weights ``alpha_kl`` [B, K, K] (zero
     diagonal) and joint maps ``M`` [B, K, 3, T+1], against
     :func:`scrnn_lite.attention.co_attention`."""
-    from .attention import co_attention
+    from ..attention import co_attention
 
     def inputs(B, K, T, seed):
         alpha_e = torch.softmax(_randn(B, T, seed=seed), -1)
@@ -792,7 +792,7 @@ def check_sa_gru_step(fn: Callable) -> CheckResult:
     :class:`~scrnn_lite.cells.SAGRUCell` ``cell`` (``W_zx, W_zh, W_za, b_z, ...``), the
     input ``x`` [B, d], the state ``h`` [B, H] and the context ``h_a`` [B, d], against
     ``cell(x, h, h_a)``."""
-    from .cells import SAGRUCell
+    from ..cells import SAGRUCell
 
     def cell(d, H, seed):
         return _seeded_module(lambda: SAGRUCell(d, H), seed)
@@ -851,7 +851,7 @@ def check_spatial_gru_step(fn: Callable) -> CheckResult:
     :class:`~scrnn_lite.cells.SpatialGRUCell` ``cell`` (``W_zm, W_zq, W_zo, B_z, ...``:
     weights [3(T+1), 3(T+1)], biases [3, T+1]) and ``M_k``, ``O_k``, ``Q`` [B, 3, T+1],
     against ``cell(M_k, O_k, Q)``."""
-    from .cells import SpatialGRUCell
+    from ..cells import SpatialGRUCell
 
     def cell(T1, seed):
         return _seeded_module(lambda: SpatialGRUCell(T1, "flatten", "matrix", True, False), seed)
@@ -885,7 +885,7 @@ def h_joint_from_walk(states, order, K: int, how: str = "last") -> torch.Tensor:
     last column of the state of its last visit (``how``: a ``revisit_readout``, item 8).
     The reference of notebook 03's exercise, and what the lesson uses until the
     student's version is right."""
-    from .cells import h_joint_of, visit_readout_index
+    from ..cells import h_joint_of, visit_readout_index
 
     return h_joint_of(list(states), visit_readout_index(tuple(order), K, how))
 
@@ -946,7 +946,7 @@ def worked_example() -> tuple[torch.Tensor, torch.Tensor]:
 def check_rbf_weights(fn: Callable) -> CheckResult:
     """Exercise (04): ``fn(frames, tau)`` -> Eq. 26's ``I`` [B, T', T'] for frames
     [B, T', D], against :func:`scrnn_lite.losses.rbf_weights`."""
-    from .losses import rbf_weights
+    from ..losses import rbf_weights
 
     truth = worked_example()[1]
     frames = torch.randn(2, 5, 4, generator=_seeded(3), dtype=torch.float64)
@@ -973,7 +973,7 @@ def check_rbf_weights(fn: Callable) -> CheckResult:
 
 
 def _gram_reference(frames: torch.Tensor, I: torch.Tensor, t: int) -> torch.Tensor:
-    from .losses import weighted_gram_matrices
+    from ..losses import weighted_gram_matrices
 
     return weighted_gram_matrices(frames, I)[:, t - 1, :t, :t]
 
@@ -982,7 +982,7 @@ def check_weighted_gram(fn: Callable) -> CheckResult:
     """Exercise (04): ``fn(frames, I, t)`` -> ``G(x_t)`` of Eq. 24, [B, t, t], for frames
     [B, T', D], weights I [B, T', T'] and t = 1..T', against
     :func:`scrnn_lite.losses.weighted_gram_matrices`."""
-    from .losses import rbf_weights
+    from ..losses import rbf_weights
 
     truth = worked_example()[1]
     frames = torch.randn(2, 6, 4, generator=_seeded(4), dtype=torch.float64)
@@ -1068,8 +1068,8 @@ def step_decay(step: int, lr: float, decay: float, every: int) -> float:
     every)``: :func:`scrnn_lite.train.learning_rate` with the three numbers given apart.
     The reference of notebook 05's exercise, and what the lesson uses until the
     student's version is right."""
-    from .config import TrainConfig
-    from .train import learning_rate
+    from ..config import TrainConfig
+    from ..train import learning_rate
 
     return learning_rate(step, TrainConfig(learning_rate=lr, lr_decay=decay, lr_decay_every=every))
 
@@ -1184,8 +1184,8 @@ UPDATE_STEPS = 3
 
 def _tiny_training_problem(seed: int):
     """A tiny SC-RNN (hidden 8, T = 4, T' = 3) and three seeded batches of 3 windows."""
-    from .config import model_config
-    from .registry import build_model
+    from ..config import model_config
+    from ..registry import build_model
 
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
@@ -1196,7 +1196,7 @@ def _tiny_training_problem(seed: int):
 
 
 def _mse_objective(columns: torch.Tensor) -> Callable:
-    from .losses import training_loss
+    from ..losses import training_loss
 
     def objective(pred: torch.Tensor, future: torch.Tensor):
         return training_loss(pred[..., columns], future[..., columns], objective="mse")
@@ -1215,7 +1215,7 @@ def _make_update_optimizer(kind: str, params) -> torch.optim.Optimizer:
 def _weights_after_updates(update: Callable | None, kind: str, grad_clip, seed: int):
     """The weights after each of three steps, the update done by ``update(model, loss,
     optimizer, grad_clip)``, or by :func:`scrnn_lite.train.train_step` when None."""
-    from .train import train_step
+    from ..train import train_step
 
     model, batches = _tiny_training_problem(seed)
     objective = _mse_objective(model.mapping.loss_columns)

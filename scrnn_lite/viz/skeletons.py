@@ -1281,7 +1281,7 @@ def show_rbf(frames, tau: float = 2.0, step: int | None = None):
     """
     import torch
 
-    from .losses import rbf_weights, weighted_gram_matrices
+    from ..losses import rbf_weights, weighted_gram_matrices
 
     x = torch.as_tensor(_one_sequence(frames))[None]  # [1, T', D]
     horizon = x.shape[1]
