@@ -16,6 +16,12 @@ from data_tools.errors import DataError
 from data_tools.h36m import H36MDataset
 from data_tools.synthetic import write_dataset
 from scrnn_lite import losses, teaching
+from scrnn_lite.teaching import (
+    lesson01_data,
+    lesson04_gram_loss,
+    lesson05_training,
+    lesson06_evaluation,
+)
 
 # --- setup and the data switch -----------------------------------------------------------
 
@@ -232,7 +238,7 @@ def test_check_window_starts(capsys):
         lambda lengths, n: np.array(protocol.window_starts(lengths, n))
     )
     assert as_arrays  # numpy rows compare by value
-    new_api = teaching.check_window_starts(teaching._window_starts_generator)
+    new_api = teaching.check_window_starts(lesson01_data._window_starts_generator)
     assert "window 0 is (1, 56), expected (1, 18)" in new_api.message
     assert "legacy numpy.random.RandomState(1234567890)" in new_api.message
     plus50 = teaching.check_window_starts(
@@ -263,7 +269,7 @@ def test_check_rbf_weights(capsys):
 
 
 def test_check_weighted_gram(capsys):
-    assert teaching.check_weighted_gram(teaching._gram_reference)
+    assert teaching.check_weighted_gram(lesson04_gram_loss._gram_reference)
     plain = teaching.check_weighted_gram(lambda x, I, t: x[:, :t] @ x[:, :t].transpose(1, 2))
     assert "entry [0, 0, 0] is 1, expected 0.135335" in plain.message
     assert "weighted by I[i, t']" in plain.message
@@ -318,7 +324,7 @@ def scratch_euler_error(predicted, future):
 
 
 def test_euler_error_is_one_window_of_the_protocol():
-    observed, future = teaching._protocol_window(1)
+    observed, future = lesson06_evaluation._protocol_window(1)
     pred = np.repeat(observed[-1:], 10, 0)
     np.testing.assert_array_equal(
         teaching.euler_error(pred, future), protocol.euler_errors(pred[None], future[None])[0]
@@ -335,7 +341,7 @@ def test_check_euler_error(capsys):
 
     def message(**mistake):
         return teaching.check_euler_error(
-            lambda p, f: teaching._euler_mistake(p, f, **mistake)
+            lambda p, f: lesson06_evaluation._euler_mistake(p, f, **mistake)
         ).message
 
     on_prediction = message(keep_from="prediction")
@@ -370,7 +376,7 @@ def test_check_mpjpe_error(capsys):
 
     def message(**mistake):
         return teaching.check_mpjpe_error(
-            lambda p, t: teaching._mpjpe_mistake(p, t, **mistake)
+            lambda p, t: lesson06_evaluation._mpjpe_mistake(p, t, **mistake)
         ).message
 
     assert "not their squares" in message(reduce="mean_sq")
@@ -399,7 +405,7 @@ def test_check_horizon_scores(capsys):
 
     def message(**mistake):
         return teaching.check_horizon_scores(
-            lambda e, h: teaching._scores_mistake(e, h, **mistake)
+            lambda e, h: lesson06_evaluation._scores_mistake(e, h, **mistake)
         ).message
 
     assert "not the mean of the frames up to it" in message(frame="running")
@@ -781,16 +787,16 @@ def test_check_update(capsys):
         "\u2713 update: the same weights as train_step after 3 steps of SGD with clipping "
         "and of Adam without clipping"
     )
-    no_zero = teaching.check_update(teaching._update_no_zero_grad)
+    no_zero = teaching.check_update(lesson05_training._update_no_zero_grad)
     assert no_zero.message.startswith(
         "\u2717 update: after step 2 the weights differ from train_step's in "
     )  # step 1 is right: the gradients start at zero
     assert "call optimizer.zero_grad() before loss.backward()" in no_zero.message
-    for wrong in (teaching._update_no_clip, update_clip_after_step):
+    for wrong in (lesson05_training._update_no_clip, update_clip_after_step):
         message = teaching.check_update(wrong).message
         assert "after step 1" in message and "(SGD with momentum 0.9, grad_clip 0.03)" in message
         assert "clip the gradients between loss.backward() and optimizer.step()" in message
-    each = teaching.check_update(teaching._update_clip_each)
+    each = teaching.check_update(lesson05_training._update_clip_each)
     assert "one global norm, not one per tensor" in each.message
     wiped = teaching.check_update(update_zero_after_backward)
     assert "the weights did not move" in wiped.message

@@ -1,0 +1,163 @@
+"""The self-checks of notebook 02 (the skeleton, joint and co-attention, Eq. 5-7 and 13-16),
+by exercise: 1 :func:`check_skeleton_attention`, 2 :func:`check_joint_attention`,
+3 :func:`check_co_attention_context`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import torch
+
+from .answers import (
+    Case,
+    CheckResult,
+    _randn,
+    _seeded_module,
+    rows_sum_to_one,
+    run_check,
+    zero_diagonal,
+)
+
+
+def _skeleton_parts(att, h_prev, F, *, tau=None, mean=True, weighted=True, dim=-1):
+    """Eq. 5-7 written out, with the switches that make the usual mistakes."""
+    e = torch.tanh((h_prev @ att.U_eh.T)[:, None] + F @ att.U_ef.T + att.b_e)  # [B, T, a_e]
+    beta = e @ att.w_e  # [B, T]
+    alpha = torch.softmax(beta / (att.tau if tau is None else tau), dim=dim)
+    F_a = alpha[:, :, None] * F if weighted else F
+    h_a = F_a.sum(1) / F.shape[1] if mean else F_a.sum(1)
+    return alpha, h_a
+
+
+def check_skeleton_attention(fn: Callable) -> CheckResult:
+    """Exercise (02): ``fn(att, h_prev, F)`` -> ``(alpha_e, h_a)``, Eq. 5-7, for a
+    :class:`~scrnn_lite.attention.SkeletonAttention` ``att`` (its ``U_eh, U_ef, b_e,
+    w_e, tau``), ``h_prev`` [B, H] and ``F`` [B, T, d]: ``alpha_e`` [B, T], ``h_a``
+    [B, d] (the mean over T), against ``att(h_prev, F)``."""
+    from ..attention import SkeletonAttention
+
+    def att(H, d, a_e, tau, seed):
+        return _seeded_module(lambda: SkeletonAttention(H, d, a_e, tau, "mean_T"), seed)
+
+    cases = [
+        Case((att(5, 6, 4, 1.0, 10), _randn(2, 5, seed=11), _randn(2, 7, 6, seed=12)),
+             "H = 5, d = 6, a_e = 4, T = 7, tau = 1"),
+        Case((att(5, 6, 4, 0.5, 10), _randn(2, 5, seed=11), _randn(2, 7, 6, seed=12)),
+             "the same with tau = 0.5"),
+        Case((att(8, 9, 9, 2.0, 13), _randn(3, 8, seed=14), _randn(3, 50, 9, seed=15)),
+             "H = 8, d = 9, a_e = 9, T = 50, tau = 2"),
+    ]  # fmt: skip
+    mistakes = [
+        ("softmax(beta, tau) divides the scores by tau before the softmax (att.tau)",
+         lambda a, h, F: _skeleton_parts(a, h, F, tau=1.0)),
+        ("Eq. 7 takes the mean over the T frames: h_a = (1/T) sum_j alpha^e_j F(:, j)",
+         lambda a, h, F: _skeleton_parts(a, h, F, mean=False)),
+        ("h_a averages the weighted frames F_a(:, j) = alpha^e_j F(:, j), not the frames",
+         lambda a, h, F: _skeleton_parts(a, h, F, weighted=False)),
+        ("the softmax runs over the T frames, the last axis of beta [B, T]",
+         lambda a, h, F: _skeleton_parts(a, h, F, dim=0)),
+    ]  # fmt: skip
+    return run_check(
+        "skeleton_attention", fn, cases, lambda a, h, F: a(h, F), properties=[rows_sum_to_one],
+        mistakes=mistakes, rtol=1e-9, atol=1e-12, parts=("alpha_e", "h_a"),
+    )  # fmt: skip
+
+
+def _joint_weights(att, M, *, swap=False, mean=False, tau=None, mask="before", dim=-1):
+    """Eq. 13-14 written out, with the switches that make the usual mistakes."""
+    M1 = M.mean(-1) if mean else M.sum(-1)  # [B, K, 3]
+    U_query, U_key = (att.U_cm, att.U_cb) if swap else (att.U_cb, att.U_cm)
+    u, v = M1 @ U_query.T, M1 @ U_key.T + att.b_c  # [B, K, a_c]
+    beta = torch.tanh(u[:, :, None] + v[:, None, :]) @ att.w_c  # [B, K, K]
+    eye = torch.eye(M.shape[1], dtype=torch.bool)
+    if mask == "before":
+        beta = beta.masked_fill(eye, float("-inf"))
+    alpha = torch.softmax(beta / (att.tau if tau is None else tau), dim=dim)
+    return alpha.masked_fill(eye, 0.0) if mask == "after" else alpha
+
+
+def check_joint_attention(fn: Callable) -> CheckResult:
+    """Exercise (02): ``fn(att, M)`` -> ``alpha_kl`` [B, K, K], Eq. 13-14, for a
+    :class:`~scrnn_lite.attention.JointAttention` ``att`` (``U_cb, U_cm, b_c, w_c,
+    tau``; the shared bias, time sums) and joint maps ``M`` [B, K, 3, T+1]: zero
+    diagonal, each row summing to 1 over l != k, against ``att(M)``."""
+    from ..attention import JointAttention
+
+    def att(K, a_c, tau, seed):
+        return _seeded_module(lambda: JointAttention(K, a_c, tau, "sum", "shared"), seed)
+
+    cases = [
+        Case((att(5, 3, 1.0, 20), _randn(2, 5, 3, 6, seed=21, scale=0.3)),
+             "K = 5 joints, a_c = 3, T + 1 = 6 columns, tau = 1"),
+        Case((att(5, 3, 0.5, 20), _randn(2, 5, 3, 6, seed=21, scale=0.3)),
+             "the same with tau = 0.5"),
+        Case((att(17, 4, 1.0, 22), _randn(1, 17, 3, 51, seed=23, scale=0.2)),
+             "K = 17, a_c = 4, T + 1 = 51, tau = 1"),
+    ]  # fmt: skip
+    mask_first = "set beta_kk = -inf before the softmax (Tensor.masked_fill)"
+    mistakes = [
+        (f"a joint does not attend to itself (Eq. 14 runs over l != k): {mask_first}",
+         lambda a, M: _joint_weights(a, M, mask="none")),
+        (f"zeroing alpha_kk after the softmax leaves rows that sum to less than 1: {mask_first}",
+         lambda a, M: _joint_weights(a, M, mask="after")),
+        ("U_cb acts on the query joint k (the row), U_cm and b_c on the key joint l (the column)",
+         lambda a, M: _joint_weights(a, M, swap=True)),
+        ("Eq. 13 sums the T+1 columns (M_k 1, with 1 all ones); it does not average them",
+         lambda a, M: _joint_weights(a, M, mean=True)),
+        ("softmax(beta, tau) divides the scores by tau before the softmax (att.tau)",
+         lambda a, M: _joint_weights(a, M, tau=1.0)),
+        ("the softmax runs over the key joints l, the last axis of beta [B, K, K]",
+         lambda a, M: _joint_weights(a, M, dim=-2)),
+    ]  # fmt: skip
+    return run_check(
+        "joint_attention", fn, cases, lambda a, M: a(M),
+        properties=[zero_diagonal, rows_sum_to_one], mistakes=mistakes, rtol=1e-9, atol=1e-12,
+    )  # fmt: skip
+
+
+def _softmax_off_diagonal(beta: torch.Tensor) -> torch.Tensor:
+    eye = torch.eye(beta.shape[-1], dtype=torch.bool)
+    return torch.softmax(beta.masked_fill(eye, float("-inf")), dim=-1)
+
+
+def _co_context(alpha_e, alpha_kl, M, *, divisor=None, skeleton=True, transpose=False):
+    """Eq. 15-16 written out, with the switches that make the usual mistakes."""
+    G = M.clone()
+    if skeleton:
+        G[..., :-1] = alpha_e[:, None, None, :] * M[..., :-1]
+    a = alpha_kl.transpose(1, 2) if transpose else alpha_kl
+    O = torch.einsum("bkl,blcj->bkcj", a, G)
+    return O / (M.shape[1] - 1 if divisor is None else divisor)
+
+
+def check_co_attention_context(fn: Callable) -> CheckResult:
+    """Exercise (02): ``fn(alpha_e, alpha_kl, M)`` -> ``O`` [B, K, 3, T+1], Eq. 15-16, for
+    skeleton weights ``alpha_e`` [B, T], joint weights ``alpha_kl`` [B, K, K] (zero
+    diagonal) and joint maps ``M`` [B, K, 3, T+1], against
+    :func:`scrnn_lite.attention.co_attention`."""
+    from ..attention import co_attention
+
+    def inputs(B, K, T, seed):
+        alpha_e = torch.softmax(_randn(B, T, seed=seed), -1)
+        alpha_kl = _softmax_off_diagonal(_randn(B, K, K, seed=seed + 1))
+        return alpha_e, alpha_kl, _randn(B, K, 3, T + 1, seed=seed + 2)
+
+    cases = [
+        Case(inputs(2, 4, 5, 30), "B = 2, K = 4 joints, T = 5 observed frames"),
+        Case(inputs(1, 17, 50, 33), "B = 1, K = 17, T = 50"),
+    ]
+    mistakes = [
+        ("Eq. 16 averages over the K - 1 other joints: divide the sum by K - 1",
+         lambda e, a, M: _co_context(e, a, M, divisor=1)),
+        ("the mean runs over the K - 1 joints l != k, not over all K",
+         lambda e, a, M: _co_context(e, a, M, divisor=M.shape[1])),
+        ("row k of alpha_kl weighs the joints l for the query joint k: "
+         "O_k = sum_l alpha_kl G_l (alpha_kl[:, k, l]), not alpha_lk",
+         lambda e, a, M: _co_context(e, a, M, transpose=True)),
+        ("the observed columns come from F_a: multiply column j of M_l by alpha^e_j "
+         "(the last column, the current pose, by alpha_kl only)",
+         lambda e, a, M: _co_context(e, a, M, skeleton=False)),
+    ]  # fmt: skip
+    return run_check("co_attention_context", fn, cases, co_attention, mistakes=mistakes,
+                     rtol=1e-9, atol=1e-12)  # fmt: skip

@@ -1,0 +1,251 @@
+"""The self-checks of notebook 06 (the evaluation protocol), by exercise:
+1 :func:`check_euler_error`, 2 :func:`check_mpjpe_error`, 3 :func:`check_horizon_scores`;
+their references (:func:`euler_error`, ...) are what the notebook uses until the student's
+are right.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from .answers import Case, CheckResult, run_numpy_check
+
+
+def euler_error(predicted: np.ndarray, future: np.ndarray) -> np.ndarray:
+    """The protocol's Euler-angle error of one window: ``predicted`` [F, 99] and the
+    whole ground truth ``future`` [100, 99] (raw expmaps) -> [F] (rad).
+    :func:`data_tools.protocol.euler_errors` for a single window: the reference of
+    notebook 06's exercise, and what the lesson uses until the student's is right."""
+    from data_tools.protocol import euler_errors
+
+    return euler_errors(np.asarray(predicted)[None], np.asarray(future)[None])[0]
+
+
+def mpjpe_error(predicted: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """MPJPE (mm) of one window, frame by frame: ``predicted`` and ``truth`` [F, 99] ->
+    [F]. :func:`data_tools.protocol.mpjpe_errors` for a single window (notebook 06)."""
+    from data_tools.protocol import mpjpe_errors
+
+    return mpjpe_errors(np.asarray(predicted)[None], np.asarray(truth)[None])[0]
+
+
+def horizon_scores(errors: dict, horizons_ms: Sequence[int]) -> np.ndarray:
+    """A results table from per-window errors: ``errors`` action -> [W, F] (the error of
+    each predicted frame of each window) -> [A + 1, H] float64: one row per action (in
+    the dict's order), the mean over its windows at each horizon's frame ``h / 40 - 1``,
+    then the average row, the plain mean over the actions. Built from
+    :func:`data_tools.protocol.at_horizons` and ``ProtocolResult.average`` (notebook 06)."""
+    from data_tools.protocol import ProtocolResult, at_horizons
+
+    hz = tuple(int(ms) for ms in horizons_ms)
+    curves = {a: np.asarray(e, dtype=np.float64).mean(0) for a, e in errors.items()}  # [F] each
+    actions = {a: at_horizons(curve, hz) for a, curve in curves.items()}
+    average = ProtocolResult(0, "srnn8", "euler", hz, actions, {}, {}).average
+    return np.array([[row[ms] for ms in hz] for row in [*actions.values(), average]])
+
+
+def _smooth_motion(seed: int, n_frames: int) -> np.ndarray:
+    """Seeded smooth motion in the data's layout, [n_frames, 99] at 25 Hz: the values that
+    are zero in every Human3.6M file stay zero, every other value swings slowly around
+    an offset of its own."""
+    from data_tools.skeleton import ALWAYS_ZERO_DIMS
+
+    rng = np.random.default_rng(seed)
+    offset, amp = rng.normal(0.0, 0.4, 99), rng.uniform(0.05, 0.4, 99)
+    freq, phase = rng.uniform(0.3, 1.5, 99), rng.uniform(0.0, 2 * math.pi, 99)
+    t = np.arange(n_frames)[:, None] / 25.0  # [n, 1] seconds
+    x = offset + amp * np.sin(2 * math.pi * freq * t + phase)  # [n, 99]
+    x[:, list(ALWAYS_ZERO_DIMS)] = 0.0
+    return x
+
+
+def _protocol_window(seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """(observed [50, 99], future [100, 99]) cut from one seeded smooth motion."""
+    motion = _smooth_motion(seed, 150)
+    return motion[:50], motion[50:]
+
+
+def _euler_mistake(predicted, future, *, keep_from="truth", span=100, root=True, norm="l2",
+                   euler=True):  # fmt: skip
+    """The Euler error computed with one usual mistake (the arguments say which)."""
+    from data_tools.protocol import KEEP_STD, to_euler
+
+    n = len(predicted)
+    convert = to_euler if euler else np.array
+    pred, truth = convert(predicted), convert(future)
+    if not euler:
+        pred[..., :6], truth[..., :6] = 0.0, 0.0
+    if not root:  # the root's Euler triple (values 3-5) kept
+        pred[..., 3:6] = _root_euler(predicted)
+        truth[..., 3:6] = _root_euler(future)
+    source = pred if keep_from == "prediction" else truth[:span]
+    keep = source.std(0) > KEEP_STD  # [99]
+    diff = (pred - truth[:n]) * keep
+    if norm == "mean_abs":
+        return np.abs(diff).sum(-1) / keep.sum()
+    if norm == "mean_abs_99":
+        return np.abs(diff).mean(-1)
+    if norm == "rms":
+        return np.sqrt((diff**2).sum(-1) / keep.sum())
+    return np.sqrt((diff**2).sum(-1))
+
+
+def _root_euler(frames: np.ndarray) -> np.ndarray:
+    """The Euler angles of the root's triple (values 3-5) of each frame: [F, 3]."""
+    from data_tools.rotations import expmap_to_euler
+
+    return expmap_to_euler(np.asarray(frames)[..., 3:6])
+
+
+def check_euler_error(fn: Callable) -> CheckResult:
+    """Exercise (06): ``fn(predicted, future)`` -> the Euler-angle error of each predicted
+    frame of one window, [F] float64 numpy, against :func:`euler_error`.
+
+    Inputs: zero-velocity on a smooth seeded motion; a noisy prediction (noise on every
+    value, the always-zero ones too); a prediction wrong only in values 0-5 (the root);
+    a joint that holds still for 60 future frames and moves after.
+    """
+    observed, future = _protocol_window(30)
+    noise = np.random.default_rng(31).normal(0.0, 0.05, (25, 99))
+    root_only = future[:10].copy()
+    root_only[:, :6] += 0.3
+    _, late = _protocol_window(32)
+    late[:60, 6:9] = late[60, 6:9]  # joint 1 (RightUpLeg) still, then moving
+    late_pred = late[:10].copy()
+    late_pred[:, 6:9] += 0.2 + 0.02 * np.arange(10)[:, None]  # off, and moving
+    cases = [
+        Case((np.repeat(observed[-1:], 10, 0), future),
+             "zero-velocity: 10 copies of the last observed frame"),
+        Case((future[:25] + noise, future), "the truth plus noise on all 99 values, 25 frames"),
+        Case((root_only, future), "the truth with values 0-5 (the root) changed, 10 frames"),
+        Case((late_pred, late), "a joint still for 60 future frames, then moving; 10 frames"),
+    ]  # fmt: skip
+    norm_hint = ("the error of a frame is the Euclidean norm over the kept values: the "
+                 "square root of their sum of squares")  # fmt: skip
+    mistakes = [
+        ("keep the values that move in the ground truth, never in the prediction (a constant "
+         "prediction would keep nothing and score 0)",
+         lambda p, f: _euler_mistake(p, f, keep_from="prediction")),
+        ("the kept values are those whose std over all 100 ground-truth frames exceeds 1e-4, "
+         "not only over the predicted ones",
+         lambda p, f: _euler_mistake(p, f, span=len(p))),
+        ("values 0-5 (the root's displacement and rotation) are set to zero in both: they "
+         "never count", lambda p, f: _euler_mistake(p, f, root=False)),
+        (f"{norm_hint}, not a mean of absolute values",
+         lambda p, f: _euler_mistake(p, f, norm="mean_abs")),
+        (f"{norm_hint}, not a mean of absolute values",
+         lambda p, f: _euler_mistake(p, f, norm="mean_abs_99")),
+        (f"{norm_hint}, not the root of their mean", lambda p, f: _euler_mistake(p, f, norm="rms")),
+        ("compare Euler angles, not the exponential maps: convert both frames first "
+         "(data_tools.protocol.to_euler or rotations.expmap_to_euler)",
+         lambda p, f: _euler_mistake(p, f, euler=False)),
+    ]  # fmt: skip
+    return run_numpy_check("euler_error", fn, cases, euler_error, mistakes=mistakes,
+                           rtol=1e-9, atol=1e-12)  # fmt: skip
+
+
+def _mpjpe_mistake(predicted, truth, *, reduce="mean", root_at_origin=True):
+    from data_tools.kinematics import forward_kinematics
+
+    d = forward_kinematics(predicted, root_at_origin=root_at_origin) - forward_kinematics(
+        truth, root_at_origin=root_at_origin
+    )  # [F, 32, 3]
+    sq = (d**2).sum(-1)  # [F, 32]
+    return {
+        "mean": np.sqrt(sq).mean(-1),
+        "mean_sq": sq.mean(-1),
+        "rms": np.sqrt(sq.mean(-1)),
+        "sum": np.sqrt(sq).sum(-1),
+        "mean_abs": np.abs(d).mean((-2, -1)),
+    }[reduce]
+
+
+def check_mpjpe_error(fn: Callable) -> CheckResult:
+    """Exercise (06): ``fn(predicted, truth)`` -> the MPJPE (mm) of each frame of one
+    window, [F] float64 numpy, against :func:`mpjpe_error`.
+
+    Inputs: zero-velocity on a smooth seeded motion; two unrelated motions; a
+    prediction wrong only in values 0-5 (the root), which scores 0.
+    """
+    observed, future = _protocol_window(40)
+    _, other = _protocol_window(41)
+    root_only = future[:8].copy()
+    root_only[:, :6] += 0.3
+    cases = [
+        Case((np.repeat(observed[-1:], 10, 0), future[:10]),
+             "zero-velocity: 10 copies of the last observed frame"),
+        Case((other[:5], future[:5]), "two unrelated motions, 5 frames"),
+        Case((root_only, future[:8]), "the truth with values 0-5 (the root) changed, 8 frames"),
+    ]  # fmt: skip
+    mistakes = [
+        ("average the distances (mm) of the 32 joints, not their squares",
+         lambda p, t: _mpjpe_mistake(p, t, reduce="mean_sq")),
+        ("take each joint's distance first, then the mean: this is the root of the mean "
+         "squared distance", lambda p, t: _mpjpe_mistake(p, t, reduce="rms")),
+        ("the mean over the 32 joints, not the sum",
+         lambda p, t: _mpjpe_mistake(p, t, reduce="sum")),
+        ("a joint's error is its Euclidean distance, not the mean of |dx|, |dy|, |dz|",
+         lambda p, t: _mpjpe_mistake(p, t, reduce="mean_abs")),
+        ("the protocol pins the root: hips at the origin, no root rotation (values 0-5 "
+         "ignored; forward_kinematics does that by default, root_at_origin=True)",
+         lambda p, t: _mpjpe_mistake(p, t, root_at_origin=False)),
+    ]  # fmt: skip
+    return run_numpy_check("mpjpe_error", fn, cases, mpjpe_error, mistakes=mistakes,
+                           rtol=1e-9, atol=1e-9)  # fmt: skip
+
+
+def _scores_mistake(errors, horizons_ms, *, frame="single", offset=1, pooled=False,
+                    first_window=False):  # fmt: skip
+    """The results table computed with one usual mistake (the arguments say which)."""
+    rows = []
+    for e in errors.values():
+        e = np.asarray(e, dtype=np.float64)
+        curve = e[0] if first_window else e.mean(0)  # [F]
+        if frame == "running":
+            curve = np.cumsum(curve) / np.arange(1, len(curve) + 1)
+        # an index past the last frame would raise: NaN there, which matches no answer
+        rows.append([curve[i] if i < len(curve) else np.nan
+                     for i in (ms // 40 - offset for ms in horizons_ms)])  # fmt: skip
+    if pooled:
+        pooled_curve = np.concatenate([np.asarray(e) for e in errors.values()]).mean(0)
+        rows.append([pooled_curve[ms // 40 - 1] for ms in horizons_ms])
+    else:
+        rows.append(np.mean(rows, axis=0))
+    return np.array(rows)
+
+
+def check_horizon_scores(fn: Callable) -> CheckResult:
+    """Exercise (06): ``fn(errors, horizons_ms)`` -> the table [A + 1, H] (one row per
+    action, then the average) from per-window errors, action -> [W, F], against
+    :func:`horizon_scores`."""
+    rng = np.random.default_rng(60)
+
+    def errors(windows, frames):
+        # errors that grow with the frame, different in every window
+        growth = np.arange(1, frames + 1) / frames  # [F]
+        return {a: rng.uniform(0.5, 1.5, (w, frames)) * growth for a, w in windows.items()}
+
+    cases = [
+        Case((errors({"walking": 8, "eating": 8}, 25), (80, 160, 320, 400)),
+             "2 actions of 8 windows, 25 frames; horizons 80, 160, 320, 400 ms"),
+        Case((errors({"walking": 8, "eating": 4, "sitting": 2}, 25), (80, 160, 400, 1000)),
+             "3 actions of 8, 4 and 2 windows, 25 frames; horizons 80, 160, 400, 1000 ms"),
+        Case((errors({"walking": 3}, 30), (40, 1000)),
+             "1 action of 3 windows, 30 frames; horizons 40, 1000 ms"),
+    ]  # fmt: skip
+    mistakes = [
+        ("a horizon is one frame, h / 40 - 1, not the mean of the frames up to it",
+         lambda e, h: _scores_mistake(e, h, frame="running")),
+        ("frames are counted from 0: h ms is frame h / 40 - 1 (80 ms is frame 1, 400 ms "
+         "frame 9)", lambda e, h: _scores_mistake(e, h, offset=0)),
+        ("the average row is the plain mean over the actions, each action counting once; "
+         "pooling the windows weighs an action by its number of windows",
+         lambda e, h: _scores_mistake(e, h, pooled=True)),
+        ("an action's score is the mean over all its windows at that frame",
+         lambda e, h: _scores_mistake(e, h, first_window=True)),
+    ]  # fmt: skip
+    return run_numpy_check("horizon_scores", fn, cases, horizon_scores, mistakes=mistakes,
+                           rtol=1e-12, atol=1e-12)  # fmt: skip
