@@ -16,6 +16,7 @@ from data_tools.kinematics import forward_kinematics  # noqa: E402
 from data_tools.protocol import ProtocolResult  # noqa: E402
 from data_tools.skeleton import PARENTS_32  # noqa: E402
 from scrnn_lite import viz  # noqa: E402
+from scrnn_lite.viz import skeletons  # noqa: E402
 
 # Hand-summed bone offsets of the zero pose (mm, H3.6M y): Hips -> Spine -> Spine1 ->
 # Neck -> Head, and Hips -> RightUpLeg -> RightLeg -> RightFoot.
@@ -223,7 +224,8 @@ def test_prediction_strip_draws_truth_then_each_model_and_prints_their_mpjpe(cap
     assert len(fig.axes) == 3 * 2  # rows: truth and the two models; a column per horizon
     truth_panel, zv_panel = fig.axes[1], fig.axes[2]  # truth at 400 ms, zero-velocity at 80
     assert len(_line3d(truth_panel)) == 31 and len(_line3d(zv_panel)) == 62  # ghost + model
-    blue, red = viz._bone_colors(viz.OBSERVED_COLOR), viz._bone_colors(viz.PREDICTED_COLOR)
+    blue = skeletons._bone_colors(viz.OBSERVED_COLOR)
+    red = skeletons._bone_colors(viz.PREDICTED_COLOR)
     assert _colors(truth_panel) == blue
     assert _colors(zv_panel) == blue + red  # the ghost of the truth, then the model
     ghost = _line3d(zv_panel)[0]
