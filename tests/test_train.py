@@ -21,7 +21,7 @@ from data_tools import protocol
 from data_tools.dataset import open_dataset
 from data_tools.errors import DataError
 from data_tools.h36m import ACTIONS
-from scrnn_lite import __version__
+from scrnn_lite import __version__, run_folder
 from scrnn_lite import train as train_module
 from scrnn_lite.checkpoint import BEST, LAST, load_checkpoint
 from scrnn_lite.config import RunConfig, TrainConfig, model_config
@@ -743,7 +743,7 @@ def test_a_second_training_into_a_locked_folder_is_refused(tmp_path, dataset):
     """The lock of a live process refuses the second run; a lock left by a process that is
     gone (a kill) is taken over, and that run's temporary files are removed."""
     tmp_path.mkdir(exist_ok=True)
-    lock = tmp_path / train_module.LOCK
+    lock = tmp_path / run_folder.LOCK
     sleeper = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
     try:
         lock.write_text(f"{sleeper.pid}\n")

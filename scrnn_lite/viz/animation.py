@@ -1,6 +1,6 @@
 """The paper's Fig. 5 as a clip: the observed frames, then the ground truth and each
 model's prediction side by side, written as a GIF or an HTML page
-(:func:`animate_prediction`; ``scrnn demo`` and ``scrnn predict --animate`` write them).
+(:func:`animate_prediction`; ``scrnn demo`` and ``scrnn animate`` write them).
 """
 
 from __future__ import annotations
