@@ -9,10 +9,11 @@ import pytest
 import data_tools
 import scrnn_lite
 
+# subpackages too (teaching/, viz/, fast/): a package's doctest sees only its own __init__
 MODULES = [
-    f"{pkg.__name__}.{m.name}"
+    m.name
     for pkg in (data_tools, scrnn_lite)
-    for m in pkgutil.iter_modules(pkg.__path__)
+    for m in pkgutil.walk_packages(pkg.__path__, prefix=f"{pkg.__name__}.")
 ]
 
 
