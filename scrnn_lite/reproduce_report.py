@@ -312,6 +312,39 @@ def windows_table(results: dict[str, dict], metric: str = "euler") -> list[str]:
     return _table(head, rows, right_from=2)
 
 
+BARS = ("zero-velocity", "damped-velocity")  # the bars a trained model has to clear
+
+
+def bars_table(results: dict[str, dict]) -> tuple[list[str], list[str]]:
+    """Every trained short-term run against zero-velocity and damped velocity, horizon by
+    horizon, on both window sets: its errors, and at how many horizons it is below each
+    bar; and a verdict that counts the runs below both bars at every horizon."""
+    bars = {name: results[name] for name in BARS if name in results}
+    head = ["run", "windows", *(f"{ms}ms" for ms in SHORT),
+            *(f"below {name}" for name in bars)]  # fmt: skip
+    rows, clear = [], {w: [] for w in ("srnn8", "srnn256")}
+    trained = [r for r in results.values()
+               if r["name"] not in BARS and r["term"] == "short"]  # fmt: skip
+    for r in trained:
+        for w in ("srnn8", "srnn256"):
+            vals = average(r, w)
+            counts = [_holds(vals, {ms: v for ms, v in average(bar, w).items()
+                                    if ms in SHORT}) for bar in bars.values()]  # fmt: skip
+            rows.append([r["name"], w, *(_cell(vals.get(ms), 3) for ms in SHORT),
+                         *(f"{k} of {n}" for k, n in counts)])  # fmt: skip
+            if bars and all(n and k == n for k, n in counts):
+                clear[w].append(r["name"])
+    if not bars or not trained:
+        return _table(head, rows, right_from=2), ["(the bars or the trained runs are not run)"]
+    verdict = [
+        f"On {w}: {len(names)} of {len(trained)} trained runs are below "
+        + " and ".join(bars) + " at every horizon from 80 to 400 ms"
+        + (f" ({', '.join(names)})" if names else "") + "."
+        for w, names in clear.items()
+    ]  # fmt: skip
+    return _table(head, rows, right_from=2), verdict
+
+
 def _minutes(seconds) -> str:
     return "-" if seconds is None else f"{seconds / 60:.1f}"
 
@@ -397,12 +430,13 @@ def render(study, results: dict[str, dict]) -> str:
     n = max((n_actions(r) for r in listed), default=0)
     base = base_name(p)
     claim_table, claim_verdict = claims(results, paper, base)
+    bar_table, bar_verdict = bars_table(results)
     lines = [
         f"# Reproduction of SC-RNN's tables: preset `{p.name}`",
         "",
         f"Preset: {p.description}. Every run trains on S1, S6, S7, S8, S9 and keeps the "
         "checkpoint with the lowest validation error on S11 (mean Euler-angle error over "
-        "its horizons, srnn8). Data: "
+        f"its horizons, {p.validation_windows}). Data: "
         f"`{study.data}`.",
         "",
         f"Scored on {subject_words(subject, role)}; {n} actions scored (those the data "
@@ -426,6 +460,16 @@ def render(study, results: dict[str, dict]) -> str:
         "long-term run beyond 400 ms).",
         "",
         *claim_table,
+        "",
+        "## Against standing still (rad)",
+        "",
+        "A model that is not below zero-velocity (the last observed pose, held) and damped "
+        "velocity (the last observed velocity, halved every frame; no parameters) has not "
+        "learned the basic dynamics of the motion.",
+        "",
+        *bar_verdict,
+        "",
+        *bar_table,
         "",
         "## Table 3: average over actions (Euler-angle error, rad, srnn8)",
         "",
