@@ -191,6 +191,10 @@ class ModelConfig(_Serializable):
     # a zero read-out; SC-RNN: Eq. 21's term times a per-dim scale that starts at 0);
     # "damped": the same, plus damping^n (x_T - x_{T-1}), so it starts as damped velocity
     residual_start: Literal["default", "zero", "damped"] = "default"
+    # SC-RNN under a zero or damped start: what the scale s multiplies. "increment": all of
+    # Eq. 21's term; "joint_term": only gamma * h^joint, the pose read-out W_p, b_p
+    # starting at 0 instead (it then learns as Res-GRU's read-out does, not through s)
+    start_scale: Literal["increment", "joint_term"] = "increment"
     # --- item 5: joint attention (Eq. 13-14)
     joint_pool: Literal["sum", "mean"] = "sum"
     joint_attn_dim: int = 3
@@ -240,6 +244,11 @@ class ModelConfig(_Serializable):
             )
         if self.model == "scrnn" and self.joint_set == "all_varying":
             raise ConfigError("joint_set 'all_varying' has no joints; SC-RNN needs a joint set")
+        if self.start_scale == "joint_term" and self.hidden_reading == "literal":
+            raise ConfigError(
+                "start_scale 'joint_term' starts the pose read-out at 0; hidden_reading "
+                "'literal' has none (p = h): use start_scale 'increment'"
+            )
         if self.joint_order != "id" and (
             self.joint_set not in ("paper17", "paper17_clavicles") or self.include_translation
         ):

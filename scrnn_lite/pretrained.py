@@ -100,7 +100,11 @@ def export(run_dir: str | os.PathLike, name: str, data: str, subject: int, note:
     run = load_run(target)
     cfg = run.run_config
     hz = (80, 160, 320, 400) if cfg.train.n_future <= 10 else (80, 160, 320, 400, 560, 1000)
-    result = evaluate(run.predictor(), open_dataset(data), subject=subject, horizons_ms=hz)
+    dataset = open_dataset(data)
+    result = evaluate(run.predictor(), dataset, subject=subject, horizons_ms=hz)
+    # the 256 windows too: 8 per action are what the paper reports, 256 what is stable
+    many = evaluate(run.predictor(), dataset, subject=subject, horizons_ms=hz,
+                    windows="srnn256", metrics=("euler",))  # fmt: skip
     record = {
         "name": name,
         "file": target.name,
@@ -116,6 +120,7 @@ def export(run_dir: str | os.PathLike, name: str, data: str, subject: int, note:
             "data": "synthetic" if data == "synthetic" else "Human3.6M",
             "windows": "srnn8",
             "euler": {str(ms): v for ms, v in result["euler"].average.items()},
+            "euler_srnn256": {str(ms): v for ms, v in many["euler"].average.items()},
         },
     }
     entries = [e for e in list_pretrained() if e["name"] != name] + [record]

@@ -277,6 +277,29 @@ PRESETS: dict[str, Preset] = {
                 {},
                 "residual_start = damped",
             ),
+            # the scale on the spatial GRU's term only: the pose read-out from 0 learns
+            # directly, as Res-GRU's does, instead of through a product with s
+            (
+                "scrnn-joint-scale",
+                "scrnn",
+                {"start_scale": "joint_term"},
+                {},
+                "start_scale = joint_term",
+            ),
+            (
+                "scrnn-damped-joint-scale",
+                "scrnn",
+                {"residual_start": "damped", "start_scale": "joint_term"},
+                {},
+                "residual_start = damped, start_scale = joint_term",
+            ),
+            (
+                "resgru-velocity-gram",
+                "resgru",
+                {},
+                {"objective": "norm+wgram", "gram_on": "velocities", "gram_weight": 0.01},
+                "objective = norm+wgram, gram_on = velocities, gram_weight = 0.01",
+            ),  # fmt: skip
         ),  # fmt: skip
         other_optimizer=PAPER_SGD,
     ),

@@ -120,6 +120,10 @@ class SCRNN(Predictor):
         self.increment_scale = (
             None if c.residual_start == "default" else nn.Parameter(torch.zeros(d))
         )
+        if self.increment_scale is not None and c.start_scale == "joint_term":
+            for r in (self.readout, self.readout_out):  # p from 0; s gates the joint term
+                if r is not None:
+                    nn.init.zeros_(r.W_p), nn.init.zeros_(r.b_p)
 
     # --- the encoder (item 4) --------------------------------------------------------
 
@@ -172,12 +176,16 @@ class SCRNN(Predictor):
         ``residual`` (item 4); the state term is a second read-out under
         "readout_split"; constant dims are held at their last observed value (of ``F``
         [B, T, d]). Under ``residual_start`` "zero" or "damped" the increment is
-        ``s * (21)``, ``s`` [d] from 0, and "damped" adds ``damping^n (x_T - x_{T-1})``
-        (step ``n`` counted from 0 here)."""
+        ``s * (21)``, ``s`` [d] from 0 (``start_scale = "joint_term"``: ``(1/2)(p_n + s *
+        gamma * h^joint)`` with ``W_p, b_p`` from 0), and "damped" adds ``damping^n (x_T -
+        x_{T-1})`` (step ``n`` counted from 0 here)."""
         state_term = p if self.readout_out is None else self.readout_out(h)
-        x_n = 0.5 * (state_term + gamma * h_joint)  # (21)
-        if self.increment_scale is not None:
-            x_n = self.increment_scale * x_n
+        s = self.increment_scale
+        if s is not None and self.config.start_scale == "joint_term":
+            x_n = 0.5 * (state_term + s * gamma * h_joint)  # (21), s on the joint term
+        else:
+            x_n = 0.5 * (state_term + gamma * h_joint)  # (21)
+            x_n = x_n if s is None else s * x_n
         damped = drift(self.config, F, n + 1)  # [B, n + 1, d] or None
         if damped is not None:
             x_n = x_n + damped[:, n]

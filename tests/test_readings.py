@@ -31,8 +31,9 @@ def _observed(seed=0, B=3, T=50):
     "name, switches",
     [("resgru", {}), ("scrnn", {"residual": True}),
      ("scrnn", {"residual": True, "ablation": "no-sca"}),
-     ("scrnn", {"residual": True, "spatial_weights": "left3x3"})],
-    ids=["resgru", "scrnn", "scrnn-no-sca", "scrnn-left3x3"],
+     ("scrnn", {"residual": True, "spatial_weights": "left3x3"}),
+     ("scrnn", {"residual": True, "start_scale": "joint_term"})],
+    ids=["resgru", "scrnn", "scrnn-no-sca", "scrnn-left3x3", "scrnn-joint-term"],
 )  # fmt: skip
 def test_a_fresh_model_predicts_zero_velocity(name, switches, fast):
     torch.manual_seed(0)
@@ -98,6 +99,12 @@ def test_zero_start_still_learns():
 def test_zero_start_needs_a_residual_model(switches):
     with pytest.raises(ConfigError, match="residual_start"):
         ModelConfig(residual_start="zero", joint_set="all_varying", **switches)
+
+
+def test_joint_term_scale_needs_a_read_out():
+    with pytest.raises(ConfigError, match="start_scale"):
+        ModelConfig(residual=True, residual_start="zero", start_scale="joint_term",
+                    hidden_reading="literal")  # fmt: skip
 
 
 # --- damped velocity -------------------------------------------------------------------

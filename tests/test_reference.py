@@ -183,6 +183,13 @@ SWITCHES = [
     {"ablation": "no-sca", "no_sca_reading": "uniform_attention", "q0_policy": "carry"},
     {"residual": True, "residual_start": "zero"},
     {"residual": True, "residual_start": "damped", "damping": 0.7},
+    {"residual": True, "residual_start": "zero", "start_scale": "joint_term"},
+    {
+        "residual": True,
+        "residual_start": "zero",
+        "start_scale": "joint_term",
+        "hidden_reading": "readout_split",
+    },
 ]
 
 

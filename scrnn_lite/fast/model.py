@@ -289,9 +289,12 @@ class FastSCRNN(SCRNN):
             f_m = torch.tanh(nnf.linear(p, g.W_fm, g.b_m))
             gamma = torch.exp(-g.rho * (f_h - f_m) ** 2)
             state_term = p if self.readout_out is None else self._readout(self.readout_out, h)
-            x_n = 0.5 * (state_term + gamma * h_joint)
-            if self.increment_scale is not None:
-                x_n = self.increment_scale * x_n
+            s = self.increment_scale
+            if s is not None and c.start_scale == "joint_term":
+                x_n = 0.5 * (state_term + s * gamma * h_joint)
+            else:
+                x_n = 0.5 * (state_term + gamma * h_joint)
+                x_n = x_n if s is None else s * x_n
             if damped is not None:
                 x_n = x_n + damped[:, n]
             if c.residual:
