@@ -716,12 +716,15 @@ class Study:
         run_dir = self.out / sr.name
         resumed_at, before = _earlier_seconds(run_dir)
         t0 = time.perf_counter()
+        # a run stopped before its first checkpoint left nothing to continue from: it
+        # starts again (the kit's files are replaced; anything else there is refused)
         train(
             sr.run,
             run_dir,
             resume=resume,
             progress=self.progress and self.rank == 0,
             dataset=self.dataset,
+            overwrite=not resume,
         )
         return before + time.perf_counter() - t0, resumed_at
 

@@ -467,6 +467,26 @@ def test_an_unfinished_run_continues_from_its_checkpoint(tmp_path, capsys, synth
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
 
 
+def test_a_run_stopped_before_its_first_checkpoint_starts_again(tmp_path, capsys, synthetic):
+    """What a stop in the first steps leaves (the run's files, no last.pt) does not block
+    "run the command again": the run starts afresh; a file of the user's still blocks."""
+    run_dir = tmp_path / "study" / "resgru"
+    run_dir.mkdir(parents=True)
+    for name in ("config.json", "meta.json", "stats.json", "log.jsonl"):
+        (run_dir / name).write_text("{}\n" if name != "log.jsonl" else "")
+    args = ("reproduce", "--preset", "test", "--out", tmp_path / "study", "--only", "resgru",
+            "--data", "synthetic", "--quiet")  # fmt: skip
+    code, out, err = run_cli(capsys, *args)
+    assert code == 0, err
+    assert read(run_dir / RESULTS)["training"]["resumed_at_step"] is None
+    assert load_checkpoint(run_dir / LAST)["step"] == 4
+    other = tmp_path / "study" / "mhu"
+    other.mkdir()
+    (other / "notes.txt").write_text("mine")
+    code, _, err = run_cli(capsys, *args[:6], "mhu", *args[7:])
+    assert code == 2 and "notes.txt" in err and (other / "notes.txt").read_text() == "mine"
+
+
 def test_a_finished_run_of_another_config_is_refused_naming_the_key(study, tmp_path, capsys):
     out = tmp_path / "s"
     shutil.copytree(study, out)
