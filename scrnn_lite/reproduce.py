@@ -277,6 +277,29 @@ PRESETS: dict[str, Preset] = {
                 {},
                 "residual_start = damped",
             ),
+            # the scale on the spatial GRU's term only: the pose read-out from 0 learns
+            # directly, as Res-GRU's does, instead of through a product with s
+            (
+                "scrnn-joint-scale",
+                "scrnn",
+                {"start_scale": "joint_term"},
+                {},
+                "start_scale = joint_term",
+            ),
+            (
+                "scrnn-damped-joint-scale",
+                "scrnn",
+                {"residual_start": "damped", "start_scale": "joint_term"},
+                {},
+                "residual_start = damped, start_scale = joint_term",
+            ),
+            (
+                "resgru-velocity-gram",
+                "resgru",
+                {},
+                {"objective": "norm+wgram", "gram_on": "velocities", "gram_weight": 0.01},
+                "objective = norm+wgram, gram_on = velocities, gram_weight = 0.01",
+            ),  # fmt: skip
         ),  # fmt: skip
         other_optimizer=PAPER_SGD,
     ),
@@ -693,12 +716,15 @@ class Study:
         run_dir = self.out / sr.name
         resumed_at, before = _earlier_seconds(run_dir)
         t0 = time.perf_counter()
+        # a run stopped before its first checkpoint left nothing to continue from: it
+        # starts again (the kit's files are replaced; anything else there is refused)
         train(
             sr.run,
             run_dir,
             resume=resume,
             progress=self.progress and self.rank == 0,
             dataset=self.dataset,
+            overwrite=not resume,
         )
         return before + time.perf_counter() - t0, resumed_at
 
