@@ -311,7 +311,7 @@ def _model_inputs(spec: str) -> list:
     from .checkpoint import BEST, LAST
     from .evaluate import UNTRAINED
     from .outputs import file_input, folder_input
-    from .train import LOCK, RUN_FILES
+    from .run_folder import LOCK, RUN_FILES
 
     if spec in UNTRAINED:
         return []

@@ -23,7 +23,7 @@ from data_tools import protocol
 from data_tools.dataset import open_dataset
 from data_tools.errors import DataError
 from data_tools.h36m import ACTIONS
-from scrnn_lite import __version__
+from scrnn_lite import __version__, run_folder
 from scrnn_lite import train as train_module
 from scrnn_lite.checkpoint import BEST, LAST, load_checkpoint
 from scrnn_lite.config import RunConfig, TrainConfig, model_config
@@ -745,7 +745,7 @@ def test_a_second_training_into_a_locked_folder_is_refused(tmp_path, dataset):
     """The lock of a live process refuses the second run; a lock left by a process that is
     gone (a kill) is taken over, and that run's temporary files are removed."""
     tmp_path.mkdir(exist_ok=True)
-    lock = tmp_path / train_module.LOCK
+    lock = tmp_path / run_folder.LOCK
     sleeper = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
     try:
         lock.write_text(f"{sleeper.pid}\n")  # the process id alone: by hand (or an older kit)
@@ -820,9 +820,9 @@ def test_a_training_still_loading_its_data_keeps_a_second_one_out(tmp_path, caps
         assert err == (
             f"scrnn train: error: {out}: another training (process {first.pid}) is writing to "
             "this folder; wait for it to end or choose another --out. If no training runs "
-            f"there, remove its lock: rm {out / train_module.LOCK}\n"
+            f"there, remove its lock: rm {out / run_folder.LOCK}\n"
         )
-        assert list(folder_bytes(out)) == [train_module.LOCK]  # the second wrote nothing
+        assert list(folder_bytes(out)) == [run_folder.LOCK]  # the second wrote nothing
         go.touch()
         said = first.communicate(timeout=300)[0]
     finally:
@@ -832,25 +832,25 @@ def test_a_training_still_loading_its_data_keeps_a_second_one_out(tmp_path, caps
     assert first.returncode == 0, said
     assert load_checkpoint(out / LAST)["step"] == 3
     finished = folder_bytes(out)
-    assert train_module.LOCK not in finished and {LAST, BEST, "metrics.json"} <= set(finished)
+    assert run_folder.LOCK not in finished and {LAST, BEST, "metrics.json"} <= set(finished)
     assert main([*CLI_TINY, "--out", str(out)]) == 2  # and afterwards: the run is there
     assert f"{out} holds a run already" in capsys.readouterr().err
     assert folder_bytes(out) == finished
 
 
 def hold_lock(folder: Path, text: str) -> Path:
-    lock = folder / train_module.LOCK
+    lock = folder / run_folder.LOCK
     lock.write_text(text)
     return lock
 
 
-@pytest.mark.skipif(train_module.process_start(os.getpid()) is None, reason="no /proc here")
+@pytest.mark.skipif(run_folder.process_start(os.getpid()) is None, reason="no /proc here")
 def test_a_lock_whose_process_id_now_names_another_process_is_taken_over(tmp_path, dataset):
     """A lock records its process's start time: the same id on a process started at
     another time is a reused id, and the lock is stale."""
     sleeper = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
     try:
-        start, host = train_module.process_start(sleeper.pid), socket.gethostname()
+        start, host = run_folder.process_start(sleeper.pid), socket.gethostname()
         lock = hold_lock(tmp_path, f"{sleeper.pid} {start} {host}\n")
         with pytest.raises(ConfigError) as refused:
             train(tiny_run(iterations=1), tmp_path, progress=False, dataset=dataset)
@@ -875,9 +875,9 @@ def test_the_lock_names_the_process_its_start_and_the_host_while_the_trainer_liv
     tmp_path, dataset
 ):
     trainer = Trainer(tiny_run(iterations=1), tmp_path / "run", progress=False, dataset=dataset)
-    lock = tmp_path / "run" / train_module.LOCK
+    lock = tmp_path / "run" / run_folder.LOCK
     pid = os.getpid()
-    start = train_module.process_start(pid)
+    start = run_folder.process_start(pid)
     want = f"{pid} {'-' if start is None else start} {socket.gethostname()}\n"
     assert lock.read_text() == want
     del trainer  # dropped without run() or close(): the lock goes with it
