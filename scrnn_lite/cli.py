@@ -23,7 +23,6 @@ import dataclasses
 import io
 import json
 import os
-import re
 import sys
 import warnings
 from pathlib import Path
@@ -299,53 +298,13 @@ def _output_files(args, flags: tuple[str, ...]) -> dict[str, Path]:
 
 def _inputs(args) -> list:
     """What the command reads: its models (``--model``, repeatable) and ``--data``."""
+    from .inputs import data_inputs, model_inputs
+
     models = getattr(args, "model", None)
     models = models if isinstance(models, list) else [models]
-    found = [i for spec in models if spec for i in _model_inputs(spec)]
+    found = [i for spec in models if spec for i in model_inputs(spec)]
     data = getattr(args, "data", None)
-    return found + (_data_inputs(data) if data else [])
-
-
-def _model_inputs(spec: str) -> list:
-    """A checkpoint, or a run folder: every file a run writes there is the model's."""
-    from .checkpoint import BEST, LAST
-    from .evaluate import UNTRAINED
-    from .outputs import file_input, folder_input
-    from .run_folder import LOCK, RUN_FILES
-
-    if spec in UNTRAINED:
-        return []
-    if spec.startswith("pretrained:"):
-        from .pretrained import pretrained_path
-
-        return [file_input(f"the shipped checkpoint --model {spec}", pretrained_path(spec))]
-    path = Path(spec).expanduser()
-    run_names = (*RUN_FILES, LOCK)
-    if path.is_dir():
-        return [folder_input(f"a file of the run folder --model {spec}", path, run_names)]
-    found = [file_input(f"the checkpoint --model {spec}", path)]
-    if path.name in (LAST, BEST) or (path.parent / "config.json").is_file():
-        what = f"a file of the run folder of --model {spec}"
-        found.append(folder_input(what, path.parent, run_names))
-    return found
-
-
-# a recording of a data folder, present or not: S{n}/NAME.txt[.gz]
-RECORDING_PATH = re.compile(r"S\d+/[^/]+\.txt(\.gz)?")
-
-
-def _data_inputs(spec: str) -> list:
-    """A data folder: every file under it, and every path shaped like a recording."""
-    from .outputs import folder_input, real_path
-
-    if spec == "synthetic":
-        return []
-    root = real_path(spec)
-
-    def below(relative: Path) -> bool:
-        return (root / relative).is_file() or bool(RECORDING_PATH.fullmatch(relative.as_posix()))
-
-    return [folder_input(f"a file of the data folder --data {spec}", root, below=below)]
+    return found + (data_inputs(data) if data else [])
 
 
 def cmd_evaluate(args) -> int:
