@@ -156,7 +156,7 @@ class SCRNN(Predictor):
             states = self.spatial_gru(M, O, self.initial_walk_state(Q_S), self.order)  # (17)-(20)
             h_joint = h_joint_of(states, self.visits)  # [B, d]                  (21)
             gamma = self.gate(h_joint, p)  # [B, d]                              (22)
-            x_n = self.output(x, h, p, gamma, h_joint, F, n)  # [B, d]            (21)
+            x_n = self.output(x, h, p, gamma, h_joint, F[:, -1], self.drift_at(F, n))  # (21)
             Q_S = states[-1]
             poses.append(x_n)
             if record is not None:
@@ -171,14 +171,18 @@ class SCRNN(Predictor):
         ``q0_policy = "carry"`` (item 8; zeros at the first step)."""
         return Q_S if self.config.q0_policy == "carry" else torch.zeros_like(Q_S)
 
-    def output(self, x_prev, h, p, gamma, h_joint, F, n: int) -> torch.Tensor:
+    def drift_at(self, F: torch.Tensor, n: int) -> torch.Tensor | None:
+        """Step ``n``'s (from 0) damped drift [B, d] under ``residual_start = "damped"``."""
+        damped = drift(self.config, F, n + 1)  # [B, n + 1, d] or None
+        return None if damped is None else damped[:, n]
+
+    def output(self, x_prev, h, p, gamma, h_joint, last_observed, damped=None) -> torch.Tensor:
         """Eq. 21: ``x~_n = (1/2)(p_n + gamma * h^joint)``; ``+ x~_{n-1}`` under
         ``residual`` (item 4); the state term is a second read-out under
-        "readout_split"; constant dims are held at their last observed value (of ``F``
-        [B, T, d]). Under ``residual_start`` "zero" or "damped" the increment is
-        ``s * (21)``, ``s`` [d] from 0 (``start_scale = "joint_term"``: ``(1/2)(p_n + s *
-        gamma * h^joint)`` with ``W_p, b_p`` from 0), and "damped" adds ``damping^n (x_T -
-        x_{T-1})`` (step ``n`` counted from 0 here)."""
+        "readout_split"; constant dims are held at their last observed value. Under
+        ``residual_start`` "zero" or "damped" the increment is ``s * (21)``, ``s`` [d]
+        from 0 (``start_scale = "joint_term"``: ``(1/2)(p_n + s * gamma * h^joint)`` with
+        ``W_p, b_p`` from 0), and "damped" adds the step's drift ``damped`` [B, d]."""
         state_term = p if self.readout_out is None else self.readout_out(h)
         s = self.increment_scale
         if s is not None and self.config.start_scale == "joint_term":
@@ -186,9 +190,8 @@ class SCRNN(Predictor):
         else:
             x_n = 0.5 * (state_term + gamma * h_joint)  # (21)
             x_n = x_n if s is None else s * x_n
-        damped = drift(self.config, F, n + 1)  # [B, n + 1, d] or None
         if damped is not None:
-            x_n = x_n + damped[:, n]
+            x_n = x_n + damped
         if self.config.residual:
             x_n = x_prev + x_n
-        return self.mapping.hold_constant(x_n, F[:, -1])
+        return self.mapping.hold_constant(x_n, last_observed)
