@@ -54,6 +54,7 @@ from data_tools.errors import DataError
 from .checkpoint import LAST, config_differences, load_checkpoint
 from .config import RunConfig, TrainConfig, model_config
 from .errors import ConfigError, TrainingStopped
+from .outputs import write_text
 
 RESULTS = "results.json"  # per run, small, meant to be committed
 FAILED = "failed.json"
@@ -540,11 +541,22 @@ def read_result(run_dir: Path) -> dict | None:
     if not path.is_file():
         return None
     try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError as e:
+        result = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
         raise ConfigError(
             f"{path}: not readable JSON ({e}); delete it to score the run again"
         ) from None
+    missing = [k for k in RESULT_KEYS if not isinstance(result, dict) or k not in result]
+    if missing:
+        raise ConfigError(
+            f"{path}: not a run's result (no {', '.join(repr(k) for k in missing)}); delete "
+            "it to score the run again"
+        )
+    return result
+
+
+# what every run's result holds (what the report and the skip check read)
+RESULT_KEYS = ("name", "config", "budget", "training", "scoring")
 
 
 def check_finished(sr: StudyRun, result: dict, path: Path, world_size: int = 1) -> None:
@@ -635,10 +647,10 @@ def _earlier_seconds(run_dir: Path) -> tuple[int, float]:
     if not last.is_file():
         return 0, 0.0
     step = int(load_checkpoint(last)["step"])
+    from .train import read_log  # a line a kill cut short is dropped, with a warning
+
     log = run_dir / "log.jsonl"
-    rows = (
-        [json.loads(x) for x in log.read_text().splitlines() if x.strip()] if log.is_file() else []
-    )
+    rows = read_log(log) if log.is_file() else []
     return step, _segments_seconds([r for r in rows if r["step"] <= step])
 
 
@@ -650,11 +662,12 @@ def _result_json(r: protocol.ProtocolResult) -> dict:
 
 
 def _validation_curve(run_dir: Path) -> list[list[float]]:
+    from .train import read_log
+
     log = run_dir / "log.jsonl"
     if not log.is_file():
         return []
-    rows = [json.loads(x) for x in log.read_text().splitlines() if x.strip()]
-    return [[r["step"], r["val_error"]] for r in rows if "val_error" in r]
+    return [[r["step"], r["val_error"]] for r in read_log(log) if "val_error" in r]
 
 
 class Study:
@@ -851,7 +864,7 @@ class Study:
             train_s, resumed_at = self.train_one(sr, resume=state == "unfinished")
         except TrainingStopped as e:
             if self.rank == 0:
-                (self.out / sr.name / FAILED).write_text(json.dumps({"error": str(e)}))
+                write_text(self.out / sr.name / FAILED, json.dumps({"error": str(e)}), "--out")
             self._say(f"{head}: stopped: {e}")
             return str(e)
         if self.rank == 0:
@@ -859,7 +872,7 @@ class Study:
             t0 = time.perf_counter()
             scored = self.score_one(sr)
             result = self.result_of(sr, train_s, resumed_at, scored, time.perf_counter() - t0)
-            (self.out / sr.name / RESULTS).write_text(json.dumps(result, indent=1))
+            write_text(self.out / sr.name / RESULTS, json.dumps(result, indent=1), "--out")
             self._say(f"{head}: {finished_line(result)}")
         return None
 

@@ -22,6 +22,7 @@ from data_tools import protocol
 from data_tools.h36m import ACTIONS
 
 from .evaluate import paper_tables
+from .outputs import write_text
 
 SHORT = protocol.SHORT_TERM_MS
 LONG = protocol.LONG_TERM_MS
@@ -763,7 +764,7 @@ def write_report(study) -> list[Path]:
     results = study.results()
     paths = write_plots(study, results)
     report = study.out / "report.md"
-    report.write_text(render(study, results))
+    write_text(report, render(study, results), "--out")
     js = study.out / "results.json"
-    js.write_text(json.dumps(summary(study, results), indent=1))
+    write_text(js, json.dumps(summary(study, results), indent=1), "--out")
     return [report, js, *paths]

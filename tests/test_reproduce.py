@@ -582,3 +582,34 @@ def test_a_scaled_preset_keeps_its_schedule_in_proportion_and_says_so():
     line = command(half, Path("study"), "resgru", "ROOT", 1)
     assert line.endswith(f"--data ROOT --iterations {half.iterations}")
     assert "--iterations" not in command(cpu, Path("study"), "resgru", "ROOT", 1)
+
+
+def test_a_log_line_cut_by_a_kill_does_not_stop_the_study(tmp_path, capsys, synthetic):
+    """A kill while the log was written leaves a cut last line: the study continues the
+    run (the line is dropped with a warning), as ``train --resume`` does."""
+    sr = runs_by_name()["resgru"]
+    cut = RunConfig(sr.run.model, sr.run.train.replace(iterations=2))
+    run_dir = tmp_path / "study" / "resgru"
+    train(cut, run_dir, progress=False, dataset=synthetic)
+    with open(run_dir / "log.jsonl", "a") as f:
+        f.write('{"step": 3, "loss": 0.1')  # no newline: cut short
+    code, out, err = run_cli(capsys, "reproduce", "--preset", "test", "--out",
+                             tmp_path / "study", "--only", "resgru", "--data", "synthetic",
+                             "--quiet")  # fmt: skip
+    assert code == 0, err
+    assert "continuing from its last checkpoint" in out
+    assert "cut short" in err
+    assert read(run_dir / RESULTS)["training"]["resumed_at_step"] == 2
+
+
+@pytest.mark.parametrize("text", ["[]", "{}", '{"name": "resgru"}', "\xff"])
+def test_a_result_file_that_is_no_runs_result_is_named(tmp_path, capsys, text):
+    run_dir = tmp_path / "study" / "resgru"
+    run_dir.mkdir(parents=True)
+    (run_dir / RESULTS).write_bytes(text.encode("latin-1"))
+    code, _, err = run_cli(capsys, "reproduce", "--preset", "test", "--out",
+                           tmp_path / "study", "--only", "resgru", "--data", "synthetic",
+                           "--quiet")  # fmt: skip
+    assert code == 2
+    assert err.count("\n") == 1 and str(run_dir / RESULTS) in err
+    assert "delete it to score the run again" in err
