@@ -18,6 +18,7 @@ run's best checkpoint into the folder, scores it and records it in the index.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 from pathlib import Path
@@ -30,14 +31,28 @@ INDEX = CHECKPOINT_DIR / "index.json"
 PREFIX = "pretrained:"
 
 
+ENTRY_KEYS = ("name", "file", "model", "data", "budget", "scores")
+
+
 def list_pretrained() -> list[dict]:
     """Every shipped checkpoint's entry of the index (name, file, data, budget, scores)."""
     if not INDEX.is_file():
         return []
     try:
-        return json.loads(INDEX.read_text())["checkpoints"]
-    except (ValueError, KeyError) as e:
+        entries = json.loads(INDEX.read_text())["checkpoints"]
+    except (ValueError, KeyError, TypeError) as e:
         raise ConfigError(f"{INDEX}: not a readable index of checkpoints ({e})") from None
+    if not isinstance(entries, list):
+        raise ConfigError(f"{INDEX}: 'checkpoints' is not a list of entries")
+    for i, e in enumerate(entries):
+        missing = [k for k in ENTRY_KEYS if not isinstance(e, dict) or k not in e]
+        if missing:
+            raise ConfigError(f"{INDEX}: entry {i} has no {', '.join(missing)}")
+    return entries
+
+
+def sha256_of(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def entry(name: str) -> dict:
@@ -53,7 +68,19 @@ def entry(name: str) -> dict:
 
 
 def pretrained_path(name: str) -> Path:
-    return CHECKPOINT_DIR / entry(name)["file"]
+    """The file of ``name``, checked against the index: a file replaced by another (a
+    valid checkpoint too) would be scored under the name and scores of the first."""
+    e = entry(name)
+    path = CHECKPOINT_DIR / e["file"]
+    if not path.is_file():
+        raise ConfigError(f"{path}: the shipped checkpoint {e['name']!r} is missing")
+    if "sha256" in e and sha256_of(path) != e["sha256"]:
+        raise ConfigError(
+            f"{path}: not the checkpoint {INDEX} records for {e['name']!r} (its SHA-256 "
+            "differs); reinstall the kit, or export it again with python -m "
+            "scrnn_lite.pretrained export"
+        )
+    return path
 
 
 def load_pretrained(name: str, device="cpu", fast: bool = True):
@@ -114,6 +141,7 @@ def export(run_dir: str | os.PathLike, name: str, data: str, subject: int, note:
         f"{cfg.train.optimizer} lr {cfg.train.learning_rate}, hidden {cfg.model.hidden_size}",
         "step": int(ckpt["step"]),
         "future_frames": cfg.train.n_future,
+        "sha256": sha256_of(target),
         "note": note,
         "scores": {
             "subject": f"S{subject}" + (" (synthetic)" if data == "synthetic" else ""),

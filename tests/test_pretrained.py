@@ -93,3 +93,36 @@ def test_a_damaged_shipped_checkpoint_says_which_and_why(tmp_path, monkeypatch):
     path.write_bytes(bytes(data[:1000]))  # truncated
     with pytest.raises(ConfigError, match=str(path)):
         pretrained.load_pretrained("scrnn-synthetic")
+
+
+def test_every_entry_records_the_hash_of_its_file():
+    for e in SHIPPED:
+        assert e["sha256"] == pretrained.sha256_of(pretrained.CHECKPOINT_DIR / e["file"]), e["name"]
+
+
+def test_a_shipped_file_replaced_by_another_checkpoint_is_refused(tmp_path, monkeypatch):
+    """Another valid checkpoint under a shipped name would be scored under that name and
+    show its recorded scores: the hash in the index tells them apart."""
+    folder = tmp_path / "checkpoints"
+    shutil.copytree(pretrained.CHECKPOINT_DIR, folder)
+    monkeypatch.setattr(pretrained, "CHECKPOINT_DIR", folder)
+    a, b = pretrained.entry("scrnn-synthetic"), pretrained.entry("resgru-synthetic")
+    shutil.copy(folder / b["file"], folder / a["file"])
+    with pytest.raises(ConfigError, match="SHA-256 differs"):
+        pretrained.load_pretrained("scrnn-synthetic")
+    (folder / a["file"]).unlink()
+    with pytest.raises(ConfigError, match="is missing"):
+        pretrained.load_pretrained("scrnn-synthetic")
+
+
+@pytest.mark.parametrize(
+    "text, words",
+    [("[]", "not a readable index"), ('{"checkpoints": 3}', "not a list"),
+     ('{"checkpoints": [{"name": "x"}]}', "entry 0 has no file"), ("{", "not a readable")],
+)  # fmt: skip
+def test_a_damaged_index_is_one_clear_error(tmp_path, monkeypatch, text, words):
+    index = tmp_path / "index.json"
+    index.write_text(text)
+    monkeypatch.setattr(pretrained, "INDEX", index)
+    with pytest.raises(ConfigError, match=words):
+        pretrained.list_pretrained()
