@@ -243,9 +243,10 @@ def execute(nb, folder: str | os.PathLike, *, timeout: int = CELL_TIMEOUT_S):
     from nbclient import NotebookClient
     from nbclient.exceptions import CellExecutionError
 
+    km = _kernel_manager()
     client = NotebookClient(
         nb,
-        km=_kernel_manager(),
+        km=km,
         timeout=timeout,
         record_timing=False,
         resources={"metadata": {"path": str(folder)}},
@@ -258,7 +259,18 @@ def execute(nb, folder: str | os.PathLike, *, timeout: int = CELL_TIMEOUT_S):
     except CellExecutionError as e:
         e.cell_index = started[-1] if started else None  # the cell that failed
         raise
+    finally:
+        _shut_down(km)
     return nb
+
+
+def _shut_down(km) -> None:
+    """Stop the kernel ``execute`` started: a client given its kernel manager leaves the
+    kernel running, and every lesson run would leave one more process behind."""
+    from jupyter_core.utils import run_sync
+
+    if run_sync(km.is_alive)():
+        run_sync(km.shutdown_kernel)(now=True)
 
 
 WIDGET_STATE = "application/vnd.jupyter.widget-state+json"

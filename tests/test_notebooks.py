@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import ast
 import json
+import os
 
 import nbformat
 import pytest
@@ -500,3 +501,29 @@ def test_regenerate_on_a_full_disk_keeps_the_notebook(tmp_path, capsys, monkeypa
         f"scrnn notebooks: error: {path}: the disk is full (no space left on device)\n"
     )
     assert files_of(tmp_path) == {"01_tiny.ipynb": before}
+
+
+def _own_kernels() -> set[int]:
+    """The kernel processes this process started and that still run."""
+    out = set()
+    for entry in os.scandir("/proc"):
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = open(f"/proc/{entry.name}/stat").read()
+            cmd = open(f"/proc/{entry.name}/cmdline", "rb").read()
+        except OSError:
+            continue
+        ppid = int(stat.rsplit(")", 1)[1].split()[1])
+        if ppid == os.getpid() and b"ipykernel_launcher" in cmd:
+            out.add(int(entry.name))
+    return out
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc"), reason="reads /proc")
+def test_executing_a_notebook_leaves_no_kernel_running(tmp_path):
+    before = _own_kernels()
+    nb = nbformat.v4.new_notebook(cells=[nbformat.v4.new_code_cell("print(6 * 7)")])
+    notebooks.execute(nb, tmp_path)
+    assert nb.cells[0].outputs[0]["text"] == "42\n"
+    assert _own_kernels() <= before
