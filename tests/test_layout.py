@@ -14,7 +14,7 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("scrnn_lite", "data_tools")
 MAX_LINES = 800
 # the study package is split separately
-TOO_LONG_FOR_NOW = {"scrnn_lite/reproduce.py", "scrnn_lite/reproduce_report.py"}
+TOO_LONG_FOR_NOW = {"scrnn_lite/reproduce_report.py"}
 
 
 def _module_files() -> dict[str, Path]:
