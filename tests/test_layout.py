@@ -13,8 +13,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("scrnn_lite", "data_tools")
 MAX_LINES = 800
-# the study package is split separately
-TOO_LONG_FOR_NOW = {"scrnn_lite/reproduce_report.py"}
+TOO_LONG_FOR_NOW: set[str] = set()  # none: every module is held to MAX_LINES
 
 
 def _module_files() -> dict[str, Path]:
