@@ -492,8 +492,10 @@ def cmd_reproduce(args) -> int:
     if args.list:
         p = preset(args.preset)
         p = p if args.seed is None else p.with_seed(args.seed)
-        for sr in select(study_runs(p, args.data or "ROOT"), args.only):
-            print(f"{sr.name:30s} {'core ' if sr.core else '     '}{sr.row}; {sr.change}")
+        listed = select(study_runs(p, args.data or "ROOT"), args.only)
+        width = max((len(sr.name) for sr in listed), default=0)
+        for sr in listed:
+            print(f"{sr.name:{width}s}  {'core ' if sr.core else '     '}{sr.row}; {sr.change}")
         return 0
     if not args.out:
         raise ConfigError("--out: give the study folder (it holds a run folder per run)")

@@ -46,8 +46,9 @@ class Preset:
     validation_windows: str = "srnn8"  # the windows of S11 that select the checkpoint
     # training switches every run of the preset takes (e.g. the objective); empty: none
     train_changes: Mapping[str, Any] = field(default_factory=dict)
-    # runs that undo one of the preset's readings: (name, model, model changes, train
-    # changes, words); each compares with the run of its model that has the reading
+    # runs that change one of the preset's readings: (name, model, model changes, train
+    # changes, words); each compares with the run of its model ("scrnn": the base), or
+    # with the earlier reading run named as its model, which it changes
     reading_runs: tuple[tuple[str, str, Mapping[str, Any], Mapping[str, Any], str], ...] = ()
     # model switches the comparison base adds to the notes' defaults (empty: none)
     base_changes: Mapping[str, Any] = field(default_factory=dict)
@@ -244,6 +245,21 @@ PRESETS: dict[str, Preset] = {
                 {"residual_start": "damped", "start_scale": "joint_term"},
                 {},
                 "residual_start = damped, start_scale = joint_term",
+            ),
+            # the ablations again at the readings of the shipped SC-RNN
+            (
+                "scrnn-damped-joint-scale-no-sca",
+                "scrnn-damped-joint-scale",
+                {"ablation": "no-sca"},
+                {},
+                "ablation = no-sca",
+            ),
+            (
+                "scrnn-damped-joint-scale-left3x3",
+                "scrnn-damped-joint-scale",
+                {"spatial_weights": "left3x3"},
+                {},
+                "spatial_weights = left3x3",
             ),
             (
                 "resgru-velocity-gram",

@@ -215,13 +215,7 @@ def comparison_runs(p: Preset, short: TrainConfig) -> list[StudyRun]:
     runs.append(one("scrnn-mse", "SC-RNN (objective = mse)", "reading",
                     "objective = mse (no weighted gram term)",
                     train=short.replace(objective="mse")))  # fmt: skip
-    runs += [
-        StudyRun(name, f"{'SC-RNN' if model == 'scrnn' else 'Res-GRU'} ({words})",
-                 RunConfig(base.replace(**mc) if model == "scrnn" else p.model(model, **mc),
-                           short.replace(**tc)),
-                 "reading", words, compares_with=b if model == "scrnn" else model)
-        for name, model, mc, tc, words in p.reading_runs
-    ]  # fmt: skip
+    runs += _reading_runs(p, base, b, short)
     other = dict(p.other_optimizer)
     opt = other["optimizer"]
     words = _changes_text(other)
@@ -229,6 +223,24 @@ def comparison_runs(p: Preset, short: TrainConfig) -> list[StudyRun]:
         one(f"scrnn-{opt}", f"SC-RNN ({opt})", "reading", words, train=short.replace(**other))
     )
     return runs
+
+
+def _reading_runs(p: Preset, base: Any, b: str, short: TrainConfig) -> list[StudyRun]:
+    """The preset's own readings. Each changes SC-RNN's base, Res-GRU, or an earlier
+    reading run named as its model (then it is that run plus its changes, against it)."""
+    out: dict[str, StudyRun] = {}
+    for name, model, mc, tc, words in p.reading_runs:
+        if model in out:
+            parent = out[model]
+            cfg = RunConfig(parent.run.model.replace(**mc), parent.run.train.replace(**tc))
+            row, against = f"{parent.row[:-1]}, {words})", model
+        elif model == "scrnn":
+            cfg, row, against = RunConfig(base.replace(**mc), short.replace(**tc)), "", b
+        else:
+            cfg, row, against = RunConfig(p.model(model, **mc), short.replace(**tc)), "", model
+        row = row or f"{'SC-RNN' if model == 'scrnn' else 'Res-GRU'} ({words})"
+        out[name] = StudyRun(name, row, cfg, "reading", words, compares_with=against)
+    return list(out.values())
 
 
 def long_runs(p: Preset, long_: TrainConfig) -> list[StudyRun]:

@@ -132,6 +132,23 @@ def test_each_comparison_changes_one_switch_of_the_run_it_names(preset):
     assert keys <= {"train.optimizer", "train.learning_rate", "train.momentum"}
 
 
+def test_every_reading_run_of_the_metric_preset_changes_only_what_it_says():
+    runs = runs_by_name("cpu-metric")
+    for name, model, mc, tc, _ in PRESETS["cpu-metric"].reading_runs:
+        sr = runs[name]
+        other = runs[sr.compares_with]
+        diffs = config_differences(other.run.to_dict(), sr.run.to_dict())
+        keys = {f"model.{k}" for k in mc} | {f"train.{k}" for k in tc}
+        assert {d.split(":")[0] for d in diffs} == keys, (name, diffs)
+    # one named after an earlier reading run is that run plus its change, against it
+    no_sca = runs["scrnn-damped-joint-scale-no-sca"]
+    assert no_sca.compares_with == "scrnn-damped-joint-scale"
+    assert no_sca.run.model.residual_start == "damped" and no_sca.run.model.ablation == "no-sca"
+    assert no_sca.row == (
+        "SC-RNN (residual_start = damped, start_scale = joint_term, ablation = no-sca)"
+    )
+
+
 def test_the_comparison_base_of_a_preset_that_names_one():
     runs = runs_by_name("cpu")
     assert runs["scrnn"].run.model == model_config("scrnn", hidden_size=256)  # notes' defaults
