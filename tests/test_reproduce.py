@@ -134,7 +134,7 @@ def test_each_comparison_changes_one_switch_of_the_run_it_names(preset):
 
 def test_every_reading_run_of_the_metric_preset_changes_only_what_it_says():
     runs = runs_by_name("cpu-metric")
-    for name, model, mc, tc, _ in PRESETS["cpu-metric"].reading_runs:
+    for name, _model, mc, tc, _ in PRESETS["cpu-metric"].reading_runs:
         sr = runs[name]
         other = runs[sr.compares_with]
         diffs = config_differences(other.run.to_dict(), sr.run.to_dict())
