@@ -68,13 +68,25 @@ def _window_starts_generator(lengths, n_windows=8):
     return [(k % 2 + 1, int(rng.integers(16, lengths[k % 2] - 150))) for k in range(n_windows)]
 
 
+def _window_starts_bound(lengths, n_windows=8, high=-150):
+    """The protocol's draws with another upper bound ``randint(16, T + high)``: a known
+    mistake when ``high`` is -149 or -151."""
+    rng = np.random.RandomState(1234567890)
+    return [(k % 2 + 1, int(rng.randint(16, lengths[k % 2] + high))) for k in range(n_windows)]
+
+
 def check_window_starts(fn: Callable) -> CheckResult:
     """Exercise (01): ``fn(lengths, n_windows)`` -> the protocol's ``(sub, start)`` pairs,
-    against :func:`data_tools.protocol.window_starts`."""
+    against :func:`data_tools.protocol.window_starts`.
+
+    The lengths (230, 230) leave exactly 64 starts, 16 .. 79: there a bound off by one
+    (``T - 149``) changes the legacy generator's bit mask and with it every draw, where
+    most lengths would hide it."""
     from data_tools.protocol import window_starts
 
     cases = [
         Case(((250, 250), 8), "lengths (250, 250), 8 windows"),
+        Case(((230, 230), 8), "lengths (230, 230), 8 windows"),
         Case(((1600, 1200), 8), "lengths (1600, 1200), 8 windows"),
         Case(((700, 3000), 4), "lengths (700, 3000), 4 windows"),
     ]
@@ -91,6 +103,16 @@ def check_window_starts(fn: Callable) -> CheckResult:
         (
             "window k uses sub-sequence k % 2 + 1 (1, 2, 1, 2, ...)",
             lambda lengths, n: [(3 - s, t) for s, t in window_starts(lengths, n)],
+        ),
+        (
+            "the bound is randint(16, T - 150) exactly: numpy already leaves the upper bound "
+            "out, and T - 149 makes the legacy generator draw other numbers",
+            lambda lengths, n: _window_starts_bound(lengths, n, -149),
+        ),
+        (
+            "the bound is randint(16, T - 150) exactly (numpy leaves the upper bound out); "
+            "T - 151 draws other numbers",
+            lambda lengths, n: _window_starts_bound(lengths, n, -151),
         ),
     ]
     return run_check("window_starts", fn, cases, window_starts, mistakes=mistakes, item="window")

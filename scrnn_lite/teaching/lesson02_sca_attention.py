@@ -109,6 +109,9 @@ def check_joint_attention(fn: Callable) -> CheckResult:
          lambda a, M: _joint_weights(a, M, tau=1.0)),
         ("the softmax runs over the key joints l, the last axis of beta [B, K, K]",
          lambda a, M: _joint_weights(a, M, dim=-2)),
+        ("that is alpha transposed, alpha_lk: row k holds the query joint k's weights over "
+         "the keys l, so return the softmax as it is, without .transpose or .T",
+         lambda a, M: _joint_weights(a, M).transpose(-1, -2)),
     ]  # fmt: skip
     return run_check(
         "joint_attention", fn, cases, lambda a, M: a(M),
@@ -121,11 +124,20 @@ def _softmax_off_diagonal(beta: torch.Tensor) -> torch.Tensor:
     return torch.softmax(beta.masked_fill(eye, float("-inf")), dim=-1)
 
 
-def _co_context(alpha_e, alpha_kl, M, *, divisor=None, skeleton=True, transpose=False):
-    """Eq. 15-16 written out, with the switches that make the usual mistakes."""
+def _co_context(alpha_e, alpha_kl, M, *, divisor=None, skeleton=True, transpose=False,
+                last="none"):  # fmt: skip
+    """Eq. 15-16 written out, with the switches that make the usual mistakes. ``last``
+    puts alpha^e on the last column too: "shifted" (the T weights on columns 2..T+1),
+    "repeat" (alpha^e_T once more), "mean" (1/T)."""
     G = M.clone()
-    if skeleton:
+    if skeleton and last == "shifted":
+        G[..., 1:] = alpha_e[:, None, None, :] * M[..., 1:]
+    elif skeleton:
         G[..., :-1] = alpha_e[:, None, None, :] * M[..., :-1]
+        if last == "repeat":
+            G[..., -1] = alpha_e[:, None, None, -1] * M[..., -1]
+        elif last == "mean":
+            G[..., -1] = M[..., -1] / alpha_e.shape[-1]
     a = alpha_kl.transpose(1, 2) if transpose else alpha_kl
     O = torch.einsum("bkl,blcj->bkcj", a, G)
     return O / (M.shape[1] - 1 if divisor is None else divisor)
@@ -159,5 +171,11 @@ def check_co_attention_context(fn: Callable) -> CheckResult:
          "(the last column, the current pose, by alpha_kl only)",
          lambda e, a, M: _co_context(e, a, M, skeleton=False)),
     ]  # fmt: skip
+    last_column = (
+        "alpha^e weighs the T observed columns 1..T only; the last column T+1, the current "
+        "pose p_n, is no observed frame and gets alpha_kl alone (Eq. 15)"
+    )
+    mistakes += [(last_column, lambda e, a, M, how=how: _co_context(e, a, M, last=how))
+                 for how in ("shifted", "repeat", "mean")]  # fmt: skip
     return run_check("co_attention_context", fn, cases, co_attention, mistakes=mistakes,
                      rtol=1e-9, atol=1e-12)  # fmt: skip

@@ -13,14 +13,23 @@ import torch
 from .answers import Case, CheckResult, _randn, _seeded_module, run_check
 
 
-def _sa_gru(cell, x, h, h_a, *, torch_reset=False, swap_z=False, context=True, in_cand=False):
-    """Eq. 8-11 written out, with the switches that make the usual mistakes."""
+def _sa_gru(cell, x, h, h_a, *, torch_reset=False, swap_z=False, context=True, in_cand=None,
+            swap_gates=False, untransposed=False):  # fmt: skip
+    """Eq. 8-11 written out, with the switches that make the usual mistakes. ``in_cand``
+    names the weight ("W_za" or "W_ra") that brings h_a into the candidate; with
+    ``untransposed`` the square [H, H] weights act as ``h @ W`` (no shape error)."""
+
+    def sq(W):
+        return W if untransposed else W.T
+
     a = h_a if context else torch.zeros_like(h_a)
-    z = torch.sigmoid(x @ cell.W_zx.T + h @ cell.W_zh.T + a @ cell.W_za.T + cell.b_z)
-    r = torch.sigmoid(x @ cell.W_rx.T + h @ cell.W_rh.T + a @ cell.W_ra.T + cell.b_r)
-    reset = r * (h @ cell.W_ch.T) if torch_reset else (r * h) @ cell.W_ch.T
+    z = torch.sigmoid(x @ cell.W_zx.T + h @ sq(cell.W_zh) + a @ cell.W_za.T + cell.b_z)
+    r = torch.sigmoid(x @ cell.W_rx.T + h @ sq(cell.W_rh) + a @ cell.W_ra.T + cell.b_r)
+    if swap_gates:
+        z, r = r, z
+    reset = r * (h @ sq(cell.W_ch)) if torch_reset else (r * h) @ sq(cell.W_ch)
     c_in = x @ cell.W_cx.T + reset + cell.b_c
-    c = torch.tanh(c_in + h_a @ cell.W_za.T if in_cand else c_in)
+    c = torch.tanh(c_in + h_a @ getattr(cell, in_cand).T if in_cand else c_in)
     return z * h + (1 - z) * c if swap_z else (1 - z) * h + z * c
 
 
@@ -53,14 +62,25 @@ def check_sa_gru_step(fn: Callable) -> CheckResult:
         ("h_a enters both gates: W_za h_a in z (Eq. 8) and W_ra h_a in r (Eq. 9)",
          lambda c, x, h, a: _sa_gru(c, x, h, a, context=False)),
         ("h_a enters the gates only, not the candidate c (Eq. 10)",
-         lambda c, x, h, a: _sa_gru(c, x, h, a, in_cand=True)),
+         lambda c, x, h, a: _sa_gru(c, x, h, a, in_cand="W_za")),
+        ("h_a enters the gates only, not the candidate c (Eq. 10)",
+         lambda c, x, h, a: _sa_gru(c, x, h, a, in_cand="W_ra")),
+        ("the update gate z (Eq. 8) uses W_zx, W_zh, W_za, b_z and the reset gate r (Eq. 9) "
+         "W_rx, W_rh, W_ra, b_r: yours has the two swapped",
+         lambda c, x, h, a: _sa_gru(c, x, h, a, swap_gates=True)),
+        ("a weight W [H, H] maps the row vectors h [B, H] as h @ W.T; W_zh, W_rh and W_ch are "
+         "square, so h @ W runs without a shape error but is W^T h",
+         lambda c, x, h, a: _sa_gru(c, x, h, a, untransposed=True)),
     ]  # fmt: skip
     return run_check("sa_gru_step", fn, cases, lambda c, x, h, a: c(x, h, a),
                      mistakes=mistakes, rtol=1e-9, atol=1e-12)  # fmt: skip
 
 
-def _vec_product(W, X, column_major=False):
-    """``W vec(X)`` reshaped back; row-major (the kit's vec) or column-major."""
+def _vec_product(W, X, column_major=False, untransposed=False):
+    """``W vec(X)`` reshaped back; row-major (the kit's vec) or column-major; with
+    ``untransposed``, ``W^T vec(X)`` (``X.flatten(1) @ W``)."""
+    if untransposed:
+        return (X.flatten(1) @ W).view_as(X)
     if not column_major:
         return (X.flatten(1) @ W.T).view_as(X)
     Xt = X.transpose(1, 2)  # [B, T+1, 3]
@@ -68,17 +88,24 @@ def _vec_product(W, X, column_major=False):
 
 
 def _spatial_flat(cell, M, O, Q, *, column_major=False, torch_reset=False, swap_z=False,
-                  context=True):  # fmt: skip
-    """Eq. 17-20 under "flatten" written out, with the switches of the usual mistakes."""
+                  context=True, swap_gates=False, untransposed=False, o_in_cand=None):  # fmt: skip
+    """Eq. 17-20 under "flatten" written out, with the switches of the usual mistakes.
+    ``o_in_cand`` brings O into the candidate: through "W_zo" or "W_ro", or "plain" (O
+    itself)."""
 
     def P(W, X):
-        return _vec_product(W, X, column_major)
+        return _vec_product(W, X, column_major, untransposed)
 
     Oc = O if context else torch.zeros_like(O)
     Z = torch.sigmoid(P(cell.W_zm, M) + P(cell.W_zq, Q) + P(cell.W_zo, Oc) + cell.B_z)
     R = torch.sigmoid(P(cell.W_rm, M) + P(cell.W_rq, Q) + P(cell.W_ro, Oc) + cell.B_r)
+    if swap_gates:
+        Z, R = R, Z
     reset = R * P(cell.W_cq, Q) if torch_reset else P(cell.W_cq, R * Q)
-    C = torch.tanh(P(cell.W_cm, M) + reset + cell.B_c)
+    C_in = P(cell.W_cm, M) + reset + cell.B_c
+    if o_in_cand is not None:
+        C_in = C_in + (O if o_in_cand == "plain" else P(getattr(cell, o_in_cand), O))
+    C = torch.tanh(C_in)
     return Z * Q + (1 - Z) * C if swap_z else (1 - Z) * Q + Z * C
 
 
@@ -111,7 +138,17 @@ def check_spatial_gru_step(fn: Callable) -> CheckResult:
          lambda c, M, O, Q: _spatial_flat(c, M, O, Q, swap_z=True)),
         ("O_k enters both gates: W_zo in Z (Eq. 17) and W_ro in R (Eq. 18)",
          lambda c, M, O, Q: _spatial_flat(c, M, O, Q, context=False)),
+        ("the update gate Z (Eq. 17) uses W_zm, W_zq, W_zo, B_z and the reset gate R (Eq. 18) "
+         "W_rm, W_rq, W_ro, B_r: yours has the two swapped",
+         lambda c, M, O, Q: _spatial_flat(c, M, O, Q, swap_gates=True)),
+        ("W vec(X) on the row vectors X.flatten(1) is X.flatten(1) @ W.T; the weights are "
+         "square [3(T+1), 3(T+1)], so @ W runs without a shape error but is W^T vec(X)",
+         lambda c, M, O, Q: _spatial_flat(c, M, O, Q, untransposed=True)),
     ]  # fmt: skip
+    o_in_candidate = "O_k enters the gates only, not the candidate C (Eq. 19 has W_cm and W_cq)"
+    mistakes += [(o_in_candidate, lambda c, M, O, Q, how=how: _spatial_flat(c, M, O, Q,
+                                                                           o_in_cand=how))
+                 for how in ("W_zo", "W_ro", "plain")]  # fmt: skip
     return run_check("spatial_gru_step", fn, cases, lambda c, M, O, Q: c(M, O, Q),
                      mistakes=mistakes, rtol=1e-9, atol=1e-12)  # fmt: skip
 
@@ -148,9 +185,30 @@ def check_h_joint_of_walk(fn: Callable) -> CheckResult:
         Case((walk(small, 2, 2, 130), small, 3), "the order (0, 1, 0, 2, 1) of 3 joints"),
     ]
 
+    def last_visits(order, K):
+        return [max(s for s, k in enumerate(order) if k == j) for j in range(K)]
+
     def last_row(states, order, K):
-        visits = [max(s for s, k in enumerate(order) if k == j) for j in range(K)]
-        return torch.cat([states[s][:, -1, :] for s in visits], -1)
+        return torch.cat([states[s][:, -1, :] for s in last_visits(order, K)], -1)
+
+    def first_column(states, order, K):
+        return torch.cat([states[s][:, :, 0] for s in last_visits(order, K)], -1)
+
+    def before_the_visit(states, order, K):
+        # states[s] is Q_{s+1}, the state the visit of step s leaves; states[s - 1] is the
+        # one it found
+        return torch.cat([states[s - 1][:, :, -1] for s in last_visits(order, K)], -1)
+
+    def by_first_visit(states, order, K):
+        # a dict keeps its keys in the order they first came: the walk's order
+        last = {k: s for s, k in enumerate(order)}
+        return torch.cat([states[s][:, :, -1] for s in last.values()], -1)
+
+    def by_last_visit(states, order, K):
+        return torch.cat([states[s][:, :, -1] for s in sorted(last_visits(order, K))], -1)
+
+    walk_order = ("stack the joints in joint order, k = 0, 1, ..., K-1 (joint k's three values "
+                  "at 3k .. 3k+2), not in the order the walk visits them")  # fmt: skip
 
     mistakes = [
         ("Eq. 21 reads each joint's state right after its last visit (a joint is visited "
@@ -161,6 +219,12 @@ def check_h_joint_of_walk(fn: Callable) -> CheckResult:
          "the walk's final state", lambda st, o, K: torch.cat([st[-1][:, :, -1]] * K, -1)),
         ("Q_k(:, end) is the last column of the 3 x (T+1) state, Q[:, :, -1] (three values)",
          last_row),
+        ("Q_k(:, end) is the last column, Q[:, :, -1], the column of the current pose; "
+         "Q[:, :, 0] is the first, the oldest observed frame", first_column),
+        ("states[s] is the state the visit of step s leaves (states = [Q_1, ..., Q_S]); "
+         "states[s - 1] is the one it found, from before the visit", before_the_visit),
+        (walk_order, by_first_visit),
+        (walk_order, by_last_visit),
     ]  # fmt: skip
     return run_check("h_joint_of_walk", fn, cases, h_joint_from_walk, mistakes=mistakes,
                      rtol=1e-12, atol=1e-12)  # fmt: skip
