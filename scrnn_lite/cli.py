@@ -487,7 +487,7 @@ def cmd_notebooks(args) -> int:
 def cmd_reproduce(args) -> int:
     import os
 
-    from .reproduce import preset, reproduce, select, study_runs
+    from .study import preset, reproduce, select, study_runs
 
     if args.list:
         p = preset(args.preset)

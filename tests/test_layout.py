@@ -1,5 +1,6 @@
-"""The layout of the package: no import cycle inside teaching/ and viz/, no module over 800
-lines, and docs/layout.md naming every folder and module of scrnn_lite/ and data_tools/."""
+"""The layout of the package: no import cycle anywhere, the study's report apart from its
+running, no module over 800 lines, and docs/layout.md naming every folder and module of
+scrnn_lite/ and data_tools/."""
 
 from __future__ import annotations
 
@@ -79,6 +80,23 @@ def test_no_import_cycle_among_the_modules_of(package):
               for n in graph if n.startswith(package)}  # fmt: skip
     assert len(inside) > 5
     assert cycles(inside) == []
+
+
+def test_no_import_cycle_in_either_package():
+    graph = import_graph()
+    assert len(graph) > 60
+    assert cycles(graph) == []
+
+
+def test_the_report_depends_on_the_runs_records_not_on_their_running():
+    graph = import_graph()
+    running = {"scrnn_lite.study.running", "scrnn_lite.study.jobs", "scrnn_lite.study.start"}
+    for name in ("scores", "plots", "report", "runs", "presets"):
+        assert not graph[f"scrnn_lite.study.{name}"] & running, name
+    # nothing of the model, training or evaluation knows the study
+    outside = {n for n in graph if n.startswith("scrnn_lite.") and ".study" not in n}
+    users = {n for n in outside if any(m.startswith("scrnn_lite.study") for m in graph[n])}
+    assert users == {"scrnn_lite.cli"}
 
 
 def test_the_cycle_finder_finds_a_cycle():

@@ -14,7 +14,7 @@ from scrnn_lite.config import ModelConfig, RunConfig, TrainConfig, model_config
 from scrnn_lite.errors import ConfigError
 from scrnn_lite.losses import frame_norm, geodesic_loss, training_loss, weighted_gram_loss
 from scrnn_lite.registry import build_model
-from scrnn_lite.reproduce import PRESETS, command, study_runs
+from scrnn_lite.study import PRESETS, command, study_runs
 from scrnn_lite.train import make_objective, objective_columns
 
 

@@ -20,16 +20,9 @@ from scrnn_lite.cli import main
 from scrnn_lite.config import RunConfig, TrainConfig, model_config
 from scrnn_lite.evaluate import evaluate, load_run, paper_tables
 from scrnn_lite.registry import build_model
-from scrnn_lite.reproduce import (
-    CORE,
-    PRESETS,
-    RESULTS,
-    _segments_seconds,
-    reproduce,
-    select,
-    study_runs,
-    threads_per_job,
-)
+from scrnn_lite.study import CORE, PRESETS, RESULTS, reproduce, select, study_runs
+from scrnn_lite.study.jobs import threads_per_job
+from scrnn_lite.study.running import _segments_seconds
 from scrnn_lite.train import train
 
 RUNS = "zero-velocity,resgru,scrnn,scrnn-residual"
@@ -409,7 +402,7 @@ def test_jobs_must_be_a_positive_count(tmp_path, capsys):
 
 
 def test_each_job_gets_its_share_of_the_cores(monkeypatch):
-    import scrnn_lite.reproduce as rp
+    import scrnn_lite.study.jobs as rp
 
     monkeypatch.setattr(rp.os, "sched_getaffinity", lambda _: set(range(16)), raising=False)
     assert [threads_per_job(j) for j in (1, 2, 3, 16, 32)] == [16, 8, 5, 1, 1]
@@ -588,7 +581,7 @@ def test_under_torchrun_each_process_draws_its_share_of_the_batch():
 def test_a_scaled_preset_keeps_its_schedule_in_proportion_and_says_so():
     from pathlib import Path
 
-    from scrnn_lite.reproduce import PRESETS, command
+    from scrnn_lite.study import PRESETS, command
 
     cpu = PRESETS["cpu"]
     half = cpu.scaled(cpu.iterations // 2)

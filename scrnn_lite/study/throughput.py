@@ -6,8 +6,8 @@ validation and nothing written. Under ``torchrun --nproc_per_node N`` every proc
 trains its own batches data-parallel (gloo on the CPU), so the figure is the whole
 job's: ``N x batch x steps / seconds``.
 
-    python -m scrnn_lite.throughput --data ROOT --model scrnn --hidden-size 256 --batch-size 32
-    OMP_NUM_THREADS=1 torchrun --nproc_per_node 2 -m scrnn_lite.throughput --data ROOT ...
+    python -m scrnn_lite.study.throughput --data ROOT --model scrnn --batch-size 32
+    OMP_NUM_THREADS=1 torchrun --nproc_per_node 2 -m scrnn_lite.study.throughput --data ROOT ...
 
 Each call prints one JSON line (rank 0) with the median over ``--repeats`` timed blocks
 of ``--steps`` steps; on a machine shared with other work, repeat the calls and take
@@ -26,7 +26,7 @@ import time
 
 import torch
 
-from .config import RunConfig, TrainConfig, model_config
+from ..config import RunConfig, TrainConfig, model_config
 
 
 def throughput_run(
@@ -42,7 +42,7 @@ def throughput_run(
 
 def measure(run: RunConfig, steps: int, repeats: int, warmup: int, dataset=None) -> dict:
     """Median sequences per second over ``repeats`` blocks of ``steps`` training steps."""
-    from .train import Trainer
+    from ..train import Trainer
 
     with tempfile.TemporaryDirectory() as folder:
         trainer = Trainer(run, folder, progress=False, dataset=dataset)
@@ -82,7 +82,7 @@ def measure(run: RunConfig, steps: int, repeats: int, warmup: int, dataset=None)
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m scrnn_lite.throughput", description=__doc__)
+    p = argparse.ArgumentParser(prog="python -m scrnn_lite.study.throughput", description=__doc__)
     p.add_argument("--data", required=True, help="dataset root, or 'synthetic'")
     p.add_argument("--model", default="scrnn")
     p.add_argument("--hidden-size", type=int, default=256)
@@ -94,7 +94,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="model keys, e.g. --set spatial_weights=left3x3")  # fmt: skip
     args = p.parse_args(argv)
-    from .cli import _parse_value
+    from ..cli import _parse_value
 
     changes = dict(item.split("=", 1) for item in args.set)
     changes = {k: _parse_value(v) for k, v in changes.items()}

@@ -13,8 +13,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from .config import TrainConfig, model_config
-from .errors import ConfigError
+from ..config import TrainConfig, model_config
+from ..errors import ConfigError
 
 TRAINING_SUBJECTS = (1, 6, 7, 8, 9)
 VALIDATION_SUBJECT = 11

@@ -1,0 +1,48 @@
+"""``scrnn reproduce``: one study into one folder, its runs one after another, in
+``--jobs`` side by side, or under ``torchrun`` data-parallel."""
+
+from __future__ import annotations
+
+import os
+
+from ..errors import ConfigError
+from .jobs import run_parallel
+from .presets import preset
+from .running import Study, init_distributed
+
+
+def reproduce(
+    preset_name: str,
+    out: str | os.PathLike,
+    data: str,
+    only=None,
+    dataset=None,
+    progress: bool = True,
+    say=print,
+    iterations: int | None = None,
+    jobs: int = 1,
+    seed: int | None = None,
+) -> dict:
+    """Run the study (``only``: some of its runs) into ``out``; returns the failed runs.
+    ``iterations`` scales the preset's budget (and its schedule) to that many steps;
+    ``jobs`` runs that many side by side, each in a process of its own."""
+    if jobs < 1:
+        raise ConfigError(f"--jobs {jobs}: give a number of runs at a time >= 1")
+    if jobs > 1 and int(os.environ.get("WORLD_SIZE", "1")) > 1:
+        raise ConfigError("--jobs: not under torchrun (there each run is already data-parallel)")
+    if jobs > 1 and dataset is not None:
+        raise ConfigError("--jobs: each job opens the data itself; give it by path")
+    started = init_distributed()
+    try:
+        p = preset(preset_name)
+        p = p.scaled(iterations) if iterations is not None else p
+        p = p.with_seed(seed) if seed is not None else p
+        study = Study(p, out, data, dataset=dataset, progress=progress, say=say)
+        if jobs > 1:
+            return run_parallel(study, only, jobs)
+        return study.run(only)
+    finally:
+        if started:
+            import torch.distributed as dist
+
+            dist.destroy_process_group()
