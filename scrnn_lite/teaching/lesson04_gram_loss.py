@@ -13,6 +13,8 @@ import torch
 from .answers import (
     Case,
     CheckResult,
+    _call,
+    _report,
     _seeded,
     orthogonal,
     proper_rotation,
@@ -90,10 +92,17 @@ def check_weighted_gram(fn: Callable) -> CheckResult:
     def weighted_once(x, I, t):
         return I[:, :t, t - 1, None] * unweighted(x, I, t)
 
+    def a_transpose_a(x, I, t):
+        A = I[:, :t, t - 1, None] * x[:, :t]
+        return A.transpose(1, 2) @ A
+
     mistakes = [
         ("each frame i is weighted by I[i, t'], its similarity to frame t'", unweighted),
         ("A = D X and G = A A^T, so entry (i, j) carries both I[i, t'] and I[j, t']",
          weighted_once),
+        ("G = A A^T, one row and one column per frame ([t', t']); A^T A is [D, D], the inner "
+         "products of the values over the frames (the same shape here only because D = t')",
+         a_transpose_a),
     ]  # fmt: skip
     return run_check(
         "weighted_gram", fn, cases, _gram_reference, properties=[symmetric],
@@ -116,6 +125,24 @@ def plane_rotation(d: int, i: int, j: int, angle: float) -> torch.Tensor:
     return Q
 
 
+def _dtype_problem(fn: Callable, cases) -> str | None:
+    """A square tensor of another dtype than float64, in words that fit a function with no
+    tensor input (the general check speaks of keeping the input's dtype)."""
+    for case in cases:
+        got, failure = _call(fn, case)
+        if failure is not None:
+            return None  # the general check reports it
+        d = case.args[0]
+        if isinstance(got, torch.Tensor) and got.shape == (d, d) and got.dtype != torch.float64:
+            return (
+                f"returned dtype {got.dtype}, expected torch.float64 ({case.label}). Hint: "
+                "plane_rotation has no tensor input to take a dtype from, and torch makes "
+                "float32 unless told: create Q with dtype=torch.float64 (torch.eye(d, "
+                "dtype=torch.float64))"
+            )
+    return None
+
+
 def check_plane_rotation(fn: Callable) -> CheckResult:
     """Exercise (04): ``fn(d, i, j, angle)`` -> the plane rotation [d, d] float64,
     against :func:`plane_rotation`."""
@@ -128,7 +155,16 @@ def check_plane_rotation(fn: Callable) -> CheckResult:
     mistakes = [
         ("that is the rotation by -angle: Q[i, j] = -sin(angle) and Q[j, i] = +sin(angle)",
          lambda d, i, j, a: plane_rotation(d, i, j, -a)),
+        ("angle is in radians, as math.cos and math.sin take it: no conversion "
+         "(math.radians would read 0.7 as 0.7 degrees)",
+         lambda d, i, j, a: plane_rotation(d, i, j, math.radians(a))),
+        ("angle is in radians already, as math.cos and math.sin take it: no conversion "
+         "(math.degrees turns it into degrees)",
+         lambda d, i, j, a: plane_rotation(d, i, j, math.degrees(a))),
     ]  # fmt: skip
+    problem = _dtype_problem(fn, cases)
+    if problem is not None:
+        return _report("plane_rotation", False, problem)
     return run_check(
         "plane_rotation", fn, cases, plane_rotation, properties=[orthogonal, proper_rotation],
         mistakes=mistakes, rtol=1e-12, atol=1e-12,

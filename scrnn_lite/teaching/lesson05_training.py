@@ -112,7 +112,22 @@ CLIP_MISTAKES: tuple[tuple[str, Callable], ...] = (
     ("the global norm is the square root of the sum of the squares of all entries, not the "
      "sum of the tensors' norms",
      lambda grads, c: [g * min(1.0, c / sum(x.norm().item() for x in grads)) for g in grads]),
+    ("the global norm is the square root of the sum of the squares: without the root, the "
+     "sum of squares is the norm squared, and the factor comes out too small",
+     lambda grads, c: [g * min(1.0, c / (_global_norm(grads) ** 2).item()) for g in grads]),
 )  # fmt: skip
+
+IN_PLACE_HINT = (
+    "return new tensors and leave the ones given as they were (g * factor, not g.mul_(factor) "
+    "or g *= factor): a caller may still need the gradients it passed in. torch's "
+    "clip_grad_norm_ (the trailing _) is the one that works in place, on the .grad of "
+    "parameters"
+)
+
+
+def _changed(given: Sequence[torch.Tensor], before: Sequence[torch.Tensor]) -> int | None:
+    """The first tensor of ``given`` that no longer equals its copy in ``before``."""
+    return next((k for k, (g, b) in enumerate(zip(given, before)) if not torch.equal(g, b)), None)
 
 
 def _clip_cases() -> list[tuple[list[torch.Tensor], float, str]]:
@@ -130,7 +145,9 @@ def _clip_cases() -> list[tuple[list[torch.Tensor], float, str]]:
 def check_clip_grad_norm(fn: Callable) -> CheckResult:
     """Exercise (05): ``fn(grads, max_norm)`` -> the list of gradients scaled so that their
     global norm is at most ``max_norm``, against :func:`torch.nn.utils.clip_grad_norm_`
-    (whose 1e-6 in the denominator may be left out: compared to a relative 1e-5)."""
+    (whose 1e-6 in the denominator may be left out: compared to a relative 1e-5). The
+    tensors given must come back unchanged: a function that scales them in place fails,
+    whatever it returns."""
     exercise = "clip_grad_norm"
     for grads, max_norm, label in _clip_cases():
         given = [g.clone() for g in grads]  # a function that works in place changes only these
@@ -138,6 +155,10 @@ def check_clip_grad_norm(fn: Callable) -> CheckResult:
         if failure is not None:
             return _report(exercise, False, failure)
         want = clip_reference(grads, max_norm)
+        changed = _changed(given, grads)
+        if changed is not None:
+            text = f"changed the gradients it was given (gradient {changed} first; {label})"
+            return _report(exercise, False, f"{text}. Hint: {IN_PLACE_HINT}")
         if isinstance(got, torch.Tensor) or not isinstance(got, list | tuple):
             return _report(exercise, False, f"returned a {type(got).__name__}, expected a list of "
                                             f"{len(want)} tensors ({label})")  # fmt: skip

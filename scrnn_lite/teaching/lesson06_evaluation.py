@@ -11,7 +11,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from .answers import Case, CheckResult, run_numpy_check
+from .answers import Case, CheckResult, _report, run_numpy_check
 
 
 def euler_error(predicted: np.ndarray, future: np.ndarray) -> np.ndarray:
@@ -82,7 +82,7 @@ def _euler_mistake(predicted, future, *, keep_from="truth", span=100, root=True,
         pred[..., 3:6] = _root_euler(predicted)
         truth[..., 3:6] = _root_euler(future)
     source = pred if keep_from == "prediction" else truth[:span]
-    keep = source.std(0) > KEEP_STD  # [99]
+    keep = source.std(0) > KEEP_STD if keep_from != "none" else np.ones(99, dtype=bool)  # [99]
     diff = (pred - truth[:n]) * keep
     if norm == "mean_abs":
         return np.abs(diff).sum(-1) / keep.sum()
@@ -126,6 +126,10 @@ def check_euler_error(fn: Callable) -> CheckResult:
     norm_hint = ("the error of a frame is the Euclidean norm over the kept values: the "
                  "square root of their sum of squares")  # fmt: skip
     mistakes = [
+        ("apply the mask m: keep only the values whose std over the 100 ground-truth frames "
+         "exceeds 1e-4 (a value that never moves in the truth must not count, however the "
+         "prediction moves it; a mask taken from a noisy prediction keeps them all too)",
+         lambda p, f: _euler_mistake(p, f, keep_from="none")),
         ("keep the values that move in the ground truth, never in the prediction (a constant "
          "prediction would keep nothing and score 0)",
          lambda p, f: _euler_mistake(p, f, keep_from="prediction")),
@@ -153,6 +157,8 @@ def _mpjpe_mistake(predicted, truth, *, reduce="mean", root_at_origin=True):
     d = forward_kinematics(predicted, root_at_origin=root_at_origin) - forward_kinematics(
         truth, root_at_origin=root_at_origin
     )  # [F, 32, 3]
+    if reduce == "joints_axis":  # the norm over the 32 joints, then the mean over x, y, z
+        return np.linalg.norm(d, axis=-2).mean(-1)
     sq = (d**2).sum(-1)  # [F, 32]
     return {
         "mean": np.sqrt(sq).mean(-1),
@@ -181,6 +187,10 @@ def check_mpjpe_error(fn: Callable) -> CheckResult:
         Case((root_only, future[:8]), "the truth with values 0-5 (the root) changed, 8 frames"),
     ]  # fmt: skip
     mistakes = [
+        ("a joint's distance is the norm over its x, y, z (the last axis of [F, 32, 3], "
+         "axis=-1), then the mean over the 32 joints; this took the norm over the joints "
+         "(axis 1) and the mean over x, y, z",
+         lambda p, t: _mpjpe_mistake(p, t, reduce="joints_axis")),
         ("average the distances (mm) of the 32 joints, not their squares",
          lambda p, t: _mpjpe_mistake(p, t, reduce="mean_sq")),
         ("take each joint's distance first, then the mean: this is the root of the mean "
@@ -247,5 +257,29 @@ def check_horizon_scores(fn: Callable) -> CheckResult:
         ("an action's score is the mean over all its windows at that frame",
          lambda e, h: _scores_mistake(e, h, first_window=True)),
     ]  # fmt: skip
+    past_the_end = _index_error(fn, cases)
+    if past_the_end is not None:
+        return _report("horizon_scores", False, past_the_end)
     return run_numpy_check("horizon_scores", fn, cases, horizon_scores, mistakes=mistakes,
                            rtol=1e-12, atol=1e-12)  # fmt: skip
+
+
+def _index_error(fn: Callable, cases: Sequence[Case]) -> str | None:
+    """The IndexError of a frame index past the last frame, with the hint it needs: an
+    index off by one is the usual cause, and it shows only at the last horizon."""
+    name = getattr(fn, "__name__", "your function")
+    for case in cases:
+        try:
+            fn(*case.args, **case.kwargs)
+        except IndexError as e:
+            errors, horizons = case.args
+            frames = len(next(iter(errors.values()))[0])
+            last = max(horizons)
+            return (
+                f"{name} raised IndexError: {e} ({case.label}). Hint: frames are counted "
+                f"from 0, so h ms is frame h / 40 - 1: {last} ms is frame {last // 40 - 1}, "
+                f"and {frames} frames end at index {frames - 1}"
+            )
+        except Exception:  # any other failure is the general check's to report
+            return None
+    return None
