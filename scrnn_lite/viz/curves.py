@@ -30,11 +30,14 @@ def _points(rows: Sequence[Mapping], key: str) -> tuple[np.ndarray, np.ndarray]:
     return a[:, 0], a[:, 1]
 
 
-def plot_loss_curves(log_rows: Sequence[Mapping], ax=None):
+def plot_loss_curves(log_rows: Sequence[Mapping], ax=None, *,
+                     baseline: tuple[str, float] | None = None):  # fmt: skip
     """Training loss vs step (log scale, left axis) and validation error (right axis).
 
     ``log_rows``: dicts with "step" and "loss" (training rows) and/or "val_error"
-    (validation rows only); other keys are ignored. How to read it: the loss should fall
+    (validation rows only); other keys are ignored. ``baseline``: ``(label, error)``, a
+    validation error to beat (zero velocity's, say), drawn as a dashed level on the
+    validation axis with its own legend entry. How to read it: the loss should fall
     roughly linearly on the log axis and flatten; a validation error that turns up while
     the loss keeps falling is overfitting. The two axes have separate scales: compare
     shapes, not heights. Returns the loss axes; the validation axes (a twin sharing x) is
@@ -44,6 +47,8 @@ def plot_loss_curves(log_rows: Sequence[Mapping], ax=None):
     v_steps, val = _points(log_rows, "val_error")
     if not len(steps) and not len(v_steps):
         raise DataError("log_rows: no row has a 'loss' or a 'val_error'")
+    if baseline is not None and not len(v_steps):
+        raise DataError("baseline: a validation level needs validation rows ('val_error')")
     ax = ax if ax is not None else _new_axes((6.0, 3.5))
     handles = []
     if len(steps):
@@ -58,6 +63,10 @@ def plot_loss_curves(log_rows: Sequence[Mapping], ax=None):
             v_steps, val, color="C3", marker="o", ms=3, lw=1.2, label="validation error"
         )
         ax_val.set_ylabel("validation error", color="C3")
+        if baseline is not None:
+            label, level = baseline
+            handles.append(ax_val.axhline(float(level), color="C3", ls="--", lw=1,
+                                          label=f"{label} (validation)"))  # fmt: skip
     ax.legend(handles=handles, loc="upper right", fontsize=8)
     ax.set_title("training")
     return ax
