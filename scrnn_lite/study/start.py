@@ -4,8 +4,12 @@
 from __future__ import annotations
 
 import os
+import shlex
+import socket
+from pathlib import Path
 
 from ..errors import ConfigError
+from ..run_folder import RunLock
 from .jobs import run_parallel
 from .presets import preset
 from .running import Study, init_distributed
@@ -38,11 +42,44 @@ def reproduce(
         p = p.scaled(iterations) if iterations is not None else p
         p = p.with_seed(seed) if seed is not None else p
         study = Study(p, out, data, dataset=dataset, progress=progress, say=say)
-        if jobs > 1:
-            return run_parallel(study, only, jobs)
-        return study.run(only)
+        lock = StudyLock(study.out) if study.rank == 0 else None
+        if lock is not None:
+            lock.acquire()
+        try:
+            if jobs > 1:
+                return run_parallel(study, only, jobs)
+            return study.run(only)
+        finally:
+            if lock is not None:
+                lock.release()
     finally:
         if started:
             import torch.distributed as dist
 
             dist.destroy_process_group()
+
+
+class StudyLock(RunLock):
+    """``DIR/.scrnn-study-lock`` while ``scrnn reproduce`` runs a study in DIR: a second
+    one into the same folder is told a study is running there (not that one of its runs
+    is held), and a lock whose process is gone is taken over."""
+
+    NAME = ".scrnn-study-lock"
+
+    def __init__(self, out: Path):
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise ConfigError(f"--out {out}: cannot make the study folder ({e.strerror})") from None
+        super().__init__(out)
+        self.path = out / self.NAME
+
+    def _held_by(self, owner) -> str:
+        where = "" if owner.host in (None, socket.gethostname()) else f" on {owner.host}"
+        return (
+            f"{self.path.parent}: a study is running in this folder (scrnn reproduce, process "
+            f"{owner.pid}{where}); wait for it to end, or stop it (Ctrl-C there, or kill "
+            f"{owner.pid}), then run this again; each run continues from its last "
+            f"checkpoint. If no study runs there, remove its lock: rm "
+            f"{shlex.quote(str(self.path))}"
+        )
