@@ -283,3 +283,113 @@ def _index_error(fn: Callable, cases: Sequence[Case]) -> str | None:
         except Exception:  # any other failure is the general check's to report
             return None
     return None
+
+
+# --- sentences computed from the data in use ----------------------------------------------
+# The lesson's prose cites numbers that differ between the synthetic motion and Human3.6M;
+# these build the sentences from the results, so that the text holds for either.
+
+
+def horizons_in_words(hits: Sequence[int], horizons: Sequence[int]) -> str:
+    """Where a comparison holds, of ``horizons`` (ms, ascending): "at every horizon", "at no
+    horizon", "up to 560 ms", "from 400 ms on", "from 320 to 720 ms" or "at 80, 160 and
+    1000 ms"."""
+    hz = [int(ms) for ms in horizons]
+    hits = [int(ms) for ms in hz if ms in {int(h) for h in hits}]
+    if not hits:
+        return "at no horizon"
+    if hits == hz:
+        return "at every horizon"
+    first, last = hz.index(hits[0]), hz.index(hits[-1])
+    if hits == hz[first : last + 1] and len(hits) > 1:
+        if first == 0:
+            return f"up to {hits[-1]} ms"
+        if last == len(hz) - 1:
+            return f"from {hits[0]} ms on"
+        return f"from {hits[0]} to {hits[-1]} ms"
+    if len(hits) == 1:
+        return f"at {hits[0]} ms only"
+    return "at " + ", ".join(map(str, hits[:-1])) + f" and {hits[-1]} ms"
+
+
+def below(a: dict, b: dict, horizons: Sequence[int]) -> list[int]:
+    """The horizons at which score row ``a`` (ms -> error) is lower than ``b``."""
+    return [int(ms) for ms in horizons if a[ms] < b[ms]]
+
+
+_STARTS = {"default": "torch's default start", "zero": "a zero-velocity start",
+           "damped": "a damped-velocity start"}  # fmt: skip
+_OBJECTIVES = {"mse": "the MSE", "norm": "the metric's un-squared norm",
+               "mse+wgram": "the MSE + weighted gram loss"}  # fmt: skip
+
+
+def model_summary(name: str, run) -> str:
+    """One shipped model in words, from its config and its index entry: size, optimiser,
+    steps, data, objective and start (notebook 06)."""
+    from ..config import objective_of
+    from ..pretrained import entry
+
+    cfg, e = run.run_config, entry(name)
+    objective = objective_of(cfg)
+    steps = cfg.train.iterations
+    kept = "" if e["step"] == steps else f" (kept: the checkpoint of step {e['step']:,})"
+    return (
+        f"{run.name} (`{name}`): hidden size {cfg.model.hidden_size}, {steps:,} "
+        f"{cfg.train.optimizer.capitalize() if cfg.train.optimizer != 'sgd' else 'SGD'} "
+        f"steps{kept} on {e['data']}, trained on {_OBJECTIVES.get(objective, objective)} "
+        f"from {_STARTS.get(cfg.model.residual_start, cfg.model.residual_start)}"
+    )
+
+
+def against_paper(result, horizons: Sequence[int]) -> str:
+    """How a measured SC-RNN result stands against the paper's SC-RNN rows (Table 3 for
+    the average, Table 4 per action), in one sentence of counts."""
+    from ..evaluate import paper_tables
+
+    tables = paper_tables()
+    per_action = tables["table4"]["SC-RNN"]
+    lower = total = 0
+    for action, row in result.actions.items():
+        paper = per_action.get(action)
+        if paper:
+            total += len(horizons)
+            lower += sum(row[ms] < paper[str(ms)] for ms in horizons)
+    avg = below(result.average, {ms: tables["table3"]["SC-RNN"][str(ms)] for ms in horizons},
+                horizons)  # fmt: skip
+    return (
+        f"the measured average row is lower than the paper's {horizons_in_words(avg, horizons)}; "
+        f"of the {total} entries per action (the {total // len(horizons)} actions in both "
+        f"tables), {lower} are lower and {total - lower} higher"
+    )
+
+
+def attention_in_words(alpha_skel, alpha_joint) -> str:
+    """What the attention of one prediction shows: the observed frame each decoding step
+    looks at most, and the share of the three joints consulted most (notebook 06)."""
+    top = (alpha_skel.argmax(-1) + 1).tolist()  # [T'] the most-attended frame, 1-based
+    common = max(set(top), key=top.count)
+    n_frames = alpha_skel.shape[-1]
+    columns = alpha_joint.sum(0)  # [K] the attention each joint receives
+    share = float(columns.sort(descending=True).values[:3].sum() / columns.sum())
+    uniform = 3 / (alpha_joint.shape[-1] - 1)
+    return (
+        f"the observed frame looked at most is frame {common} of 1..{n_frames} "
+        f"({(n_frames - common) * 40} ms before the last) at {top.count(common)} of the "
+        f"{len(top)} steps; the three joints consulted most take {share:.0%} of the joint "
+        f"attention (if all were alike, three would take {uniform:.0%})"
+    )
+
+
+def split_by_action(euler: dict, models: Sequence[str], bars: Sequence[str], ms: int) -> str:
+    """Per action at horizon ``ms``: where both models are below both bars, where both
+    bars are below both models, and where it is mixed (notebook 06's verdict)."""
+    groups: dict[str, list[str]] = {"models": [], "bars": [], "mixed": []}
+    for action in euler[models[0]].actions:
+        m = [euler[name].actions[action][ms] for name in models]
+        b = [euler[name].actions[action][ms] for name in bars]
+        key = "models" if max(m) < min(b) else "bars" if max(b) < min(m) else "mixed"
+        groups[key].append(action)
+    said = {"models": "both models below both bars", "bars": "both bars below both models",
+            "mixed": "neither"}  # fmt: skip
+    parts = [f"{said[k]} on {', '.join(v)}" for k, v in groups.items() if v]
+    return f"at {ms} ms, " + "; ".join(parts)
