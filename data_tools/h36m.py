@@ -38,6 +38,8 @@ ACTIONS = (
     "walkingdog", "walkingtogether",
 )  # fmt: skip
 SUBJECTS = (1, 5, 6, 7, 8, 9, 11)
+# the subjects' roles in the paper's protocol (and in Martinez et al.'s before it)
+PROTOCOL_ROLES = (("training", (1, 6, 7, 8, 9)), ("validation", (11,)), ("test", (5,)))
 SUBS = (1, 2)
 CACHE_VERSION = 2  # 2: keyed on the file's bytes
 
@@ -402,6 +404,25 @@ class DataCheck:
                 marks.append("-")
         return " ".join(marks)
 
+    def roles(self) -> list[str]:
+        """What the folder holds of the protocol's subjects, role by role; a missing test
+        subject (S5, on which the paper's tables are scored) in words of its own."""
+        have = set(self.subjects)
+        words = []
+        for role, subjects in PROTOCOL_ROLES:
+            missing = [s for s in subjects if s not in have]
+            names = " ".join(f"S{s}" for s in subjects)
+            state = "present" if not missing else "missing " + " ".join(f"S{s}" for s in missing)
+            words.append(f"{role} {names}: {state}")
+        lines = ["protocol subjects: " + "; ".join(words) + "."]
+        if 5 not in have:
+            lines.append(
+                "S5, the paper's test subject, is not here: the paper's tables are scored on "
+                "it, so scores on this folder are on another subject (scrnn evaluate --subject "
+                "11; scrnn reproduce takes S11 and says so), not the paper's test numbers."
+            )
+        return lines
+
     def to_markdown(self) -> str:
         head = "| action | " + " | ".join(f"S{s}" for s in self.subjects) + " |"
         rule = "|---" * (len(self.subjects) + 1) + "|"
@@ -424,6 +445,7 @@ class DataCheck:
             f"{len(self.bad)} unreadable, {sum(len(g) for g in self.duplicates)} in "
             f"{len(self.duplicates)} duplicate group(s).",
         ]
+        lines += self.roles()
         for rid, msg in sorted(self.bad.items()):
             lines.append(f"unreadable {rid}: {msg}")
         for group in self.duplicates:

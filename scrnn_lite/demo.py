@@ -34,7 +34,9 @@ from pathlib import Path
 from data_tools import protocol
 from data_tools.dataset import synthetic_dataset
 
+from .checkpoint import LAST
 from .config import RunConfig, TrainConfig, model_config
+from .errors import ConfigError
 from .evaluate import (
     damped_velocity_predictor,
     evaluate,
@@ -102,6 +104,21 @@ def verdict(results: dict) -> str:
     return "\n".join(lines)
 
 
+def train_demo_run(run: RunConfig, run_dir: Path, progress: bool, data, say) -> None:
+    """The demo's runs are its own: run again, it continues an interrupted run from its
+    last checkpoint (a finished one costs nothing), and starts afresh over a run of
+    another config (``--iterations``, ``--seed``)."""
+    from .train import train
+
+    if (run_dir / LAST).is_file():
+        try:
+            train(run, run_dir, resume=True, progress=progress, dataset=data)
+            return
+        except ConfigError as e:
+            say(f"{run_dir} holds a run of another config ({e}); it starts afresh")
+    train(run, run_dir, progress=progress, dataset=data, overwrite=True)
+
+
 def run_demo(out: Path, iterations: int | None = None, seed: int = 0, progress: bool = True):
     """Run the demo into ``out``; returns the Euler results by predictor name."""
     import matplotlib
@@ -109,7 +126,6 @@ def run_demo(out: Path, iterations: int | None = None, seed: int = 0, progress: 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .train import train
     from .viz import (
         animate_prediction,
         plot_error_curves,
@@ -140,7 +156,7 @@ def run_demo(out: Path, iterations: int | None = None, seed: int = 0, progress: 
             f"{run.train.batch_size}, T {run.model.n_observed}, T' {run.train.n_future})"
         )
         run_dir = out / "runs" / run.model.model
-        train(run, run_dir, progress=progress, dataset=data)
+        train_demo_run(run, run_dir, progress, data, say)
         predictors[name] = load_run(run_dir).predictor()
         results[name] = evaluate(predictors[name], data, horizons_ms=hz, name=name,
                                  protocol_windows=windows)  # fmt: skip

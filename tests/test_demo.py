@@ -26,6 +26,19 @@ def test_demo_writes_its_outputs(tmp_path):
         assert gif.n_frames > 10
 
 
+def test_the_demo_runs_again_over_its_own_folder(tmp_path, capsys):
+    """Run again (after an interruption, or to look again), it continues its runs from
+    their last checkpoints; with another budget it goes on to it."""
+    from scrnn_lite.checkpoint import load_checkpoint
+
+    first = run_demo(tmp_path, iterations=2, progress=False)
+    again = run_demo(tmp_path, iterations=2, progress=False)
+    assert {n: r.average for n, r in again.items()} == {n: r.average for n, r in first.items()}
+    run_demo(tmp_path, iterations=3, progress=False)
+    for run in ("scrnn", "resgru"):
+        assert load_checkpoint(tmp_path / "runs" / run / "last.pt")["step"] == 3
+
+
 def test_the_verdict_summarises_every_horizon_against_each_baseline():
     from types import SimpleNamespace
 

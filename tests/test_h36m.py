@@ -360,6 +360,9 @@ def test_check_dataset_lists_duplicates_bad_and_missing(tmp_path, rng):
     assert f"unreadable S6/walking_1: {report.bad[RecordingId(6, 'walking', 1)]}" in md
     assert "byte-identical: S1/posing_1, S6/posing_1" in md
     assert "5 of 60 recordings present (28 frames at 50 Hz), 54 missing, 1 unreadable" in md
+    assert ("protocol subjects: training S1 S6 S7 S8 S9: missing S7 S8 S9; validation S11: "
+            "missing S11; test S5: missing S5.") in md  # fmt: skip
+    assert "S5, the paper's test subject, is not here: the paper's tables are scored on it" in md
     # restricted to one subject there is nothing to pair with
     only1 = check_dataset(tmp_path, subjects=[1], actions=["posing"])
     assert only1.ok and only1.duplicates == [] and only1.missing == []
@@ -370,6 +373,12 @@ def test_check_dataset_of_a_clean_folder_is_ok(tmp_path, rng):
     report = check_dataset(tmp_path, actions=["walking"])
     assert report.ok
     assert report.missing == [RecordingId(1, "walking", 2)]
+    for s in (5, 6, 7, 8, 9, 11):
+        write_recording(tmp_path / f"S{s}" / "walking_1.txt", make_frames(rng, 3))
+    md = check_dataset(tmp_path, actions=["walking"]).to_markdown()
+    assert ("protocol subjects: training S1 S6 S7 S8 S9: present; validation S11: present; "
+            "test S5: present.") in md  # fmt: skip
+    assert "S5, the paper's test subject, is not here" not in md
 
 
 # --- unreadable folders and the folder's layout ------------------------------------------
