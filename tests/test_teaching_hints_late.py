@@ -168,3 +168,16 @@ def test_another_error_of_a_table_is_left_to_the_general_check():
 
     result = teaching.check_horizon_scores(broken)
     assert "raised KeyError" in result.message and "Hint" not in result.message
+
+
+def test_06s_sentences_name_the_horizons_in_words():
+    from scrnn_lite.teaching.lesson06_evaluation import _horizons_in_words as words
+
+    hz = (80, 160, 320, 400, 560, 640, 720, 1000)
+    assert words([], hz) == "at no horizon"
+    assert words(hz, hz) == "at every horizon"
+    assert words([80, 160, 320, 400, 560], hz) == "up to 560 ms"
+    assert words([400, 560, 640, 720, 1000], hz) == "from 400 ms on"
+    assert words([320, 400, 560, 640, 720], hz) == "from 320 to 720 ms"
+    assert words([80, 160, 1000], hz) == "at 80, 160 and 1000 ms"
+    assert words([560], hz) == "at 560 ms only"

@@ -117,7 +117,7 @@ CLIP_MISTAKES: tuple[tuple[str, Callable], ...] = (
      lambda grads, c: [g * min(1.0, c / (_global_norm(grads) ** 2).item()) for g in grads]),
 )  # fmt: skip
 
-IN_PLACE_HINT = (
+_IN_PLACE_HINT = (
     "return new tensors and leave the ones given as they were (g * factor, not g.mul_(factor) "
     "or g *= factor): a caller may still need the gradients it passed in. torch's "
     "clip_grad_norm_ (the trailing _) is the one that works in place, on the .grad of "
@@ -158,7 +158,7 @@ def check_clip_grad_norm(fn: Callable) -> CheckResult:
         changed = _changed(given, grads)
         if changed is not None:
             text = f"changed the gradients it was given (gradient {changed} first; {label})"
-            return _report(exercise, False, f"{text}. Hint: {IN_PLACE_HINT}")
+            return _report(exercise, False, f"{text}. Hint: {_IN_PLACE_HINT}")
         if isinstance(got, torch.Tensor) or not isinstance(got, list | tuple):
             return _report(exercise, False, f"returned a {type(got).__name__}, expected a list of "
                                             f"{len(want)} tensors ({label})")  # fmt: skip

@@ -287,10 +287,11 @@ def _index_error(fn: Callable, cases: Sequence[Case]) -> str | None:
 
 # --- sentences computed from the data in use ----------------------------------------------
 # The lesson's prose cites numbers that differ between the synthetic motion and Human3.6M;
-# these build the sentences from the results, so that the text holds for either.
+# these build the sentences from the results, so that the text holds for either. Private:
+# the notebook's own helpers, not exercises or references a student calls.
 
 
-def horizons_in_words(hits: Sequence[int], horizons: Sequence[int]) -> str:
+def _horizons_in_words(hits: Sequence[int], horizons: Sequence[int]) -> str:
     """Where a comparison holds, of ``horizons`` (ms, ascending): "at every horizon", "at no
     horizon", "up to 560 ms", "from 400 ms on", "from 320 to 720 ms" or "at 80, 160 and
     1000 ms"."""
@@ -312,7 +313,7 @@ def horizons_in_words(hits: Sequence[int], horizons: Sequence[int]) -> str:
     return "at " + ", ".join(map(str, hits[:-1])) + f" and {hits[-1]} ms"
 
 
-def below(a: dict, b: dict, horizons: Sequence[int]) -> list[int]:
+def _below(a: dict, b: dict, horizons: Sequence[int]) -> list[int]:
     """The horizons at which score row ``a`` (ms -> error) is lower than ``b``."""
     return [int(ms) for ms in horizons if a[ms] < b[ms]]
 
@@ -323,7 +324,7 @@ _OBJECTIVES = {"mse": "the MSE", "norm": "the metric's un-squared norm",
                "mse+wgram": "the MSE + weighted gram loss"}  # fmt: skip
 
 
-def model_summary(name: str, run) -> str:
+def _model_summary(name: str, run) -> str:
     """One shipped model in words, from its config and its index entry: size, optimiser,
     steps, data, objective and start (notebook 06)."""
     from ..config import objective_of
@@ -341,7 +342,7 @@ def model_summary(name: str, run) -> str:
     )
 
 
-def against_paper(result, horizons: Sequence[int]) -> str:
+def _against_paper(result, horizons: Sequence[int]) -> str:
     """How a measured SC-RNN result stands against the paper's SC-RNN rows (Table 3 for
     the average, Table 4 per action), in one sentence of counts."""
     from ..evaluate import paper_tables
@@ -354,16 +355,16 @@ def against_paper(result, horizons: Sequence[int]) -> str:
         if paper:
             total += len(horizons)
             lower += sum(row[ms] < paper[str(ms)] for ms in horizons)
-    avg = below(result.average, {ms: tables["table3"]["SC-RNN"][str(ms)] for ms in horizons},
+    avg = _below(result.average, {ms: tables["table3"]["SC-RNN"][str(ms)] for ms in horizons},
                 horizons)  # fmt: skip
     return (
-        f"the measured average row is lower than the paper's {horizons_in_words(avg, horizons)}; "
+        f"the measured average row is lower than the paper's {_horizons_in_words(avg, horizons)}; "
         f"of the {total} entries per action (the {total // len(horizons)} actions in both "
         f"tables), {lower} are lower and {total - lower} higher"
     )
 
 
-def attention_in_words(alpha_skel, alpha_joint) -> str:
+def _attention_in_words(alpha_skel, alpha_joint) -> str:
     """What the attention of one prediction shows: the observed frame each decoding step
     looks at most, and the share of the three joints consulted most (notebook 06)."""
     top = (alpha_skel.argmax(-1) + 1).tolist()  # [T'] the most-attended frame, 1-based
@@ -380,7 +381,7 @@ def attention_in_words(alpha_skel, alpha_joint) -> str:
     )
 
 
-def split_by_action(euler: dict, models: Sequence[str], bars: Sequence[str], ms: int) -> str:
+def _split_by_action(euler: dict, models: Sequence[str], bars: Sequence[str], ms: int) -> str:
     """Per action at horizon ``ms``: where both models are below both bars, where both
     bars are below both models, and where it is mixed (notebook 06's verdict)."""
     groups: dict[str, list[str]] = {"models": [], "bars": [], "mixed": []}
