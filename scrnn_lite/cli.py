@@ -7,7 +7,7 @@
     scrnn data check ROOT | scrnn data synth ROOT
     scrnn bench [--json OUT]
     scrnn doctor [--json]                         will the notebooks run here?
-    scrnn notebooks student OUT | scrnn notebooks regenerate [NOTEBOOK ...]
+    scrnn notebooks student OUT | scrnn notebooks regenerate [NOTEBOOK ...] | scrnn notebooks lab
     scrnn reproduce --preset cpu|paper --out DIR [--only NAME,...] [--data ROOT] [--jobs N] [--list]
 
 Errors a user can cause print one line (no traceback; ``SCRNN_DEBUG=1`` shows it) and
@@ -479,6 +479,9 @@ def cmd_notebooks(args) -> int:
         for path, names in notebooks.write_student_copies(args.out, args.notebooks):
             print(f"wrote {path} (exercises: {', '.join(names) or 'none'})")
         return 0
+    if args.notebooks_command == "lab":
+        command = notebooks.lab_command(args.folder, args.jupyter_args)
+        os.execv(command[0], command)  # JupyterLab itself takes Ctrl-C from here on
     paths = args.paths or notebooks.find_notebooks(args.notebooks)
     notebooks.regenerate(paths)
     return 0
@@ -653,6 +656,9 @@ def build_parser() -> argparse.ArgumentParser:
     rg.add_argument("paths", nargs="*", help="notebooks (default: all lessons)")
     for q in (st, rg):
         q.add_argument("--notebooks", help="the lessons' folder (default: the kit's notebooks/)")
+    lb = nsub.add_parser("lab", help="JupyterLab on the lessons, without its news question")
+    lb.add_argument("folder", nargs="?", help="folder to open (default: the kit's notebooks/)")
+    lb.add_argument("jupyter_args", nargs=argparse.REMAINDER, help="options for JupyterLab")
     nb.set_defaults(func=cmd_notebooks)
 
     r = sub.add_parser("reproduce", help="the study of the paper's tables, and its report")

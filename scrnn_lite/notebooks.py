@@ -368,3 +368,20 @@ def regenerate(paths: Iterable[str | os.PathLike], *, progress: bool = True) -> 
         if progress:
             print(f"{path}: {len(nb.cells)} cells, run in {seconds[-1]:.1f} s", file=sys.stderr)
     return seconds
+
+
+# JupyterLab's settings for the lessons: its question about news over the first notebook,
+# and its update check (a workshop room is often offline), answered "no" beforehand
+LAB_SETTINGS = Path(__file__).resolve().parent / "jupyter"
+
+
+def lab_command(folder: str | os.PathLike | None = None, extra: Iterable[str] = ()) -> list[str]:
+    """The command that opens JupyterLab on ``folder`` (default: the kit's lessons) with
+    the kit's settings (``scrnn_lite/jupyter/overrides.json``); ``extra``: JupyterLab's own
+    options, passed on."""
+    root = Path(folder) if folder is not None else default_folder()
+    if not root.is_dir():
+        raise ConfigError(f"{root}: no such folder to open in JupyterLab")
+    return [sys.executable, "-m", "jupyterlab", str(root),
+            f"--LabApp.app_settings_dir={LAB_SETTINGS}",
+            "--LabApp.check_for_updates_class=jupyterlab.NeverCheckForUpdate", *extra]  # fmt: skip

@@ -10,6 +10,7 @@ printed."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import secrets
@@ -17,7 +18,6 @@ import shutil
 import signal
 import socket
 import subprocess
-import sys
 import time
 import urllib.request
 from pathlib import Path
@@ -43,10 +43,6 @@ CHROMIUM_FLAGS = [
     "--disable-component-update",
     "--disable-sync",
 ]
-# JupyterLab's own calls outside (announcements, update checks) would only wait in vain
-LAB_SETTINGS = {
-    "@jupyterlab/apputils-extension/notification": {"fetchNews": "false", "checkForUpdates": False}
-}
 
 
 def chromium() -> str:
@@ -86,10 +82,6 @@ def jupyter_home(root: Path) -> dict[str, str]:
     for folder in dirs.values():
         folder.mkdir(parents=True)
     ipykernel.kernelspec.write_kernel_spec(dirs["data"] / "kernels" / "python3")
-    for plugin, values in LAB_SETTINGS.items():
-        target = dirs["config"] / "lab" / "user-settings" / f"{plugin}.jupyterlab-settings"
-        target.parent.mkdir(parents=True)
-        target.write_text(json.dumps(values))
     env = notebooks.kernel_environment()  # synthetic data: no SCRNN_DATA
     env.update(
         JUPYTER_CONFIG_DIR=str(dirs["config"]),
@@ -122,30 +114,50 @@ def wait_for_server(proc: subprocess.Popen, port: int, token: str, log: Path) ->
     pytest.fail(f"JupyterLab did not answer within {SERVER_START_S} s:\n{server_log_tail(log)}")
 
 
-@pytest.fixture
-def lab(tmp_path):
-    """A JupyterLab server on a free localhost port over a fresh copy of notebook 01;
-    yields (the notebook's URL, the server's log file)."""
-    root = tmp_path / "notebooks"
-    root.mkdir()
-    notebook = fresh_copy(root)
-    env = jupyter_home(tmp_path / "jupyter")
-    port, log = free_port(), tmp_path / "jupyterlab.log"
+@contextlib.contextmanager
+def served(root: Path, home: Path):
+    """JupyterLab as ``scrnn notebooks lab ROOT`` starts it, on a free localhost port;
+    yields (its base URL, its token, its log file)."""
+    env = jupyter_home(home)
+    port, log = free_port(), home / "jupyterlab.log"
     token = secrets.token_hex(16)  # other users of this machine stay out
-    args = [sys.executable, "-m", "jupyterlab", "--no-browser", "--allow-root",
-            "--expose-app-in-browser", f"--ServerApp.port={port}", "--ServerApp.ip=127.0.0.1",
-            "--ServerApp.port_retries=0", f"--IdentityProvider.token={token}",
-            f"--ServerApp.root_dir={root}", "--LabApp.news_url=None",
-            "--LabApp.check_for_updates_class=jupyterlab.NeverCheckForUpdate"]  # fmt: skip
+    args = notebooks.lab_command(root, [
+        "--no-browser", "--allow-root", "--expose-app-in-browser", f"--ServerApp.port={port}",
+        "--ServerApp.ip=127.0.0.1", "--ServerApp.port_retries=0",
+        f"--IdentityProvider.token={token}", "--LabApp.news_url=None"])  # fmt: skip
     with log.open("wb") as out:
         # a session of its own: the server and its kernel are stopped together
         proc = subprocess.Popen(args, cwd=root, env=env, stdout=out, stderr=subprocess.STDOUT,
                                 stdin=subprocess.DEVNULL, start_new_session=True)  # fmt: skip
     try:
         wait_for_server(proc, port, token, log)
-        yield f"http://127.0.0.1:{port}/lab/tree/{notebook.name}?token={token}", log
+        yield f"http://127.0.0.1:{port}", token, log
     finally:
         stop(proc)
+
+
+@pytest.fixture
+def lab(tmp_path):
+    """A JupyterLab server over a fresh copy of notebook 01; yields (the notebook's URL,
+    the server's log file)."""
+    root = tmp_path / "notebooks"
+    root.mkdir()
+    notebook = fresh_copy(root)
+    with served(root, tmp_path / "jupyter") as (base, token, log):
+        yield f"{base}/lab/tree/{notebook.name}?token={token}", log
+
+
+def test_the_kits_lab_asks_no_news_question_and_checks_no_update(tmp_path):
+    """JupyterLab asks every new user about news over the first notebook while its
+    setting ``fetchNews`` is "none"; the kit's settings answer it beforehand."""
+    root = tmp_path / "notebooks"
+    root.mkdir()
+    with served(root, tmp_path / "jupyter") as (base, token, _):
+        url = f"{base}/lab/api/settings/@jupyterlab/apputils-extension:notification"
+        with urllib.request.urlopen(f"{url}?token={token}", timeout=30) as reply:
+            props = json.load(reply)["schema"]["properties"]
+    assert props["fetchNews"]["default"] == "false"
+    assert props["checkForUpdates"]["default"] is False
 
 
 def stop(proc: subprocess.Popen) -> None:
