@@ -99,6 +99,16 @@ def test_the_report_depends_on_the_runs_records_not_on_their_running():
     assert users == {"scrnn_lite.cli"}
 
 
+def test_the_fast_model_imports_the_reference_model_alone():
+    graph = import_graph()
+    reference = {f"scrnn_lite.{m}" for m in
+                 ("attention", "cells", "config", "errors", "predictor", "scrnn")}  # fmt: skip
+    for name in (n for n in graph if n.startswith("scrnn_lite.fast")):
+        outside = {m for m in graph[name] if m.startswith("scrnn_lite.")
+                   and not m.startswith("scrnn_lite.fast")}  # fmt: skip
+        assert outside <= reference, (name, outside - reference)
+
+
 def test_the_cycle_finder_finds_a_cycle():
     assert cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c", "a"]]
     assert cycles({"a": {"b"}, "b": set()}) == []

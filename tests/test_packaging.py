@@ -126,8 +126,13 @@ def ci_test_command() -> str:
 
 def test_readme_fresh_machine_commands_match_the_ci_script():
     blocks = bash_blocks(readme_section("On a fresh machine"))
-    assert len(blocks) == 2
-    demo, tests = blocks
+    assert len(blocks) == 3
+    cpu, demo, tests = blocks
+    # Linux without a GPU first: the same environment, the pinned torch's CPU build
+    assert cpu.splitlines() == [
+        "python3 -m venv .venv && . .venv/bin/activate",
+        f"pip install {TORCH_PIN} --index-url https://download.pytorch.org/whl/cpu",
+    ]
     assert len(demo.splitlines()) == len(tests.splitlines()) == 1
     assert demo.endswith("scrnn demo")
     ci = ci_test_command()

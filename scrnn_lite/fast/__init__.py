@@ -2,7 +2,8 @@
 (:mod:`scrnn_lite.scrnn`), computed with fused, hoisted and hand-differentiated steps
 (:mod:`.model`, :mod:`.spatial`, :mod:`.walk`) and, for a few sequences at prediction, a
 walk in C (:mod:`.native`, ``csrc/``). Training, evaluation and the benchmark use it;
-the notebooks and the tests read the reference."""
+the notebooks and the tests read the reference. It imports the reference model's modules
+(config, attention, cells, scrnn, predictor) and nothing of training or evaluation."""
 
 from .model import FastSCRNN
 
