@@ -39,7 +39,7 @@ def _joint_names(joint_names, k: int, what: str) -> list[str]:
 def plot_skeleton_attention(alpha_skel, ax=None, *, colorbar: bool = True):
     """Skeleton-attention weights ``alpha^e`` (Eq. 6) of one sample: [T', T] heatmap.
 
-    Row t' is decoding step t' (1-based, top to bottom), column j is observed frame j
+    Row n is decoding step n (1-based, top to bottom; n = 1..T'), column j is observed frame j
     (1 = oldest, T = the last one before the prediction). Each row sums to 1: it is
     how the decoder spreads its attention over the history at that step. A bright
     right-hand edge means "look at the latest frames"; vertical stripes mean the same
@@ -53,13 +53,13 @@ def plot_skeleton_attention(alpha_skel, ax=None, *, colorbar: bool = True):
     a = _matrix(a, "alpha_skel")  # [T', T]
     ax = ax if ax is not None else _new_axes()
     n_dec, n_obs = a.shape
-    # extent puts integer ticks on the paper's 1-based indices j = 1..T, t' = 1..T'
+    # extent puts integer ticks on the 1-based indices j = 1..T, n = 1..T'
     im = ax.imshow(
         a, aspect="auto", interpolation="nearest", cmap="viridis", vmin=0.0,
         extent=(0.5, n_obs + 0.5, n_dec + 0.5, 0.5),
     )  # fmt: skip
     return _label_heatmap(ax, im, "observed frame j (1 = oldest, T = latest)",
-                          "decoding step t'", r"skeleton attention $\alpha^e_j$ (Eq. 6)",
+                          "decoding step n", r"skeleton attention $\alpha^e_j$ (Eq. 6)",
                           colorbar, "weight")  # fmt: skip
 
 
@@ -101,7 +101,7 @@ def plot_joint_attention(alpha_joint, joint_names=None, ax=None, *, colorbar: bo
 def plot_gamma(gamma, ax=None, joint_names=None, *, colorbar: bool = True):
     """Spatial confidence gate ``gamma`` (Eq. 22) of one sample: [T', d] heatmap.
 
-    Row t' is the decoding step, column the output dimension (d = 3K: three expmap
+    Row n is the decoding step, column the output dimension (d = 3K: three expmap
     values per joint, joint by joint; thin white lines separate the joints). gamma is
     in (0, 1]: 1 (bright) lets the joint branch through in full in Eq. 21, dark values
     damp it, leaving the prediction to the temporal branch. Columns are labelled at
@@ -126,8 +126,8 @@ def plot_gamma(gamma, ax=None, joint_names=None, *, colorbar: bool = True):
         ax,
         im,
         xlabel,
-        "decoding step t'",
-        r"spatial confidence gate $\gamma_{t'}$ (Eq. 22)",
+        "decoding step n",
+        r"spatial confidence gate $\gamma_n$ (Eq. 22)",
         colorbar,
         "gamma",
     )
