@@ -237,6 +237,11 @@ def cmd_train(args) -> int:
         run = build_run_config(args)
         run_dir = Path(args.out) if args.out else default_run_dir(run)
     check_output_folder(run_dir, "--resume" if args.resume else "--out")
+    if not args.resume:
+        from .inputs import data_inputs
+        from .outputs import check_folder_not_input
+
+        check_folder_not_input(run_dir, "--out", data_inputs(str(run.train.data)))
     result = train(
         run, run_dir, resume=bool(args.resume), progress=not args.quiet, overwrite=args.overwrite
     )
@@ -505,6 +510,10 @@ def cmd_reproduce(args) -> int:
     data = args.data or os.environ.get("H36M_ROOT")
     if not data:
         raise ConfigError("--data: give a Human3.6M folder (or 'synthetic'), or set H36M_ROOT")
+    from .inputs import data_inputs
+    from .outputs import check_folder_not_input
+
+    check_folder_not_input(args.out, "--out", data_inputs(data))
     failed = reproduce(args.preset, args.out, data, only=args.only, progress=not args.quiet,
                        iterations=args.iterations, jobs=args.jobs, seed=args.seed)  # fmt: skip
     if failed:

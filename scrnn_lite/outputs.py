@@ -105,6 +105,7 @@ class Input:
 
     what: str
     covers: Callable[[Path], bool]
+    folder: Path | None = None  # a folder input: no output folder may lie in it
 
 
 def real_path(path: str | os.PathLike) -> Path:
@@ -128,7 +129,7 @@ def folder_input(what: str, folder: str | os.PathLike, names: Iterable[str] = ()
             return True
         return below is not None and p.is_relative_to(root) and below(p.relative_to(root))
 
-    return Input(what, covers)
+    return Input(what, covers, root)
 
 
 def check_not_input(path: str | os.PathLike, flag: str, inputs: Iterable[Input]) -> None:
@@ -141,6 +142,22 @@ def check_not_input(path: str | os.PathLike, flag: str, inputs: Iterable[Input])
                 Path(path),
                 f"that is {source.what}, which this command reads; an output never replaces "
                 "an input: choose another file",
+            )
+
+
+def check_folder_not_input(folder: str | os.PathLike, flag: str, inputs: Iterable[Input]) -> None:
+    """Refuse an output folder that is, or lies in, a folder the command reads (the data
+    folder, a run folder given as --model): what it writes would mix with its input."""
+    target = real_path(folder)
+    for source in inputs:
+        if source.folder is not None and target.is_relative_to(source.folder):
+            where = "is" if target == source.folder else f"lies in {source.folder}, which is"
+            what = source.what.removeprefix("a file of ")
+            raise _error(
+                flag,
+                Path(folder),
+                f"that {where} {what}, which this command reads; an output never goes into "
+                "an input: choose a folder outside it",
             )
 
 

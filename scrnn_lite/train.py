@@ -354,6 +354,12 @@ class Trainer:
         run = as_run_config(run)
         self.run_cfg, self.cfg = run, run.train
         self.run_dir = check_output_folder(run_dir, "run folder")
+        if dataset is None or isinstance(dataset, str | os.PathLike):  # a folder we read
+            from .inputs import data_inputs
+            from .outputs import check_folder_not_input
+
+            data = str(dataset if dataset is not None else self.cfg.data)
+            check_folder_not_input(self.run_dir, "run folder", data_inputs(data))
         self.progress = progress
         self.on_validation = on_validation
         self.device = resolve_device(self.cfg.device)

@@ -783,6 +783,52 @@ def test_an_output_naming_an_input_is_refused(capsys, trained, tmp_path, monkeyp
     assert snapshot(tmp_path) == before
 
 
+OUTPUT_FOLDER_IN_DATA = [
+    (["train", "--data", "{root}", "--model", "zero-velocity", "--out", "{root}/runs/zv"],
+     "--out {root}/runs/zv", "lies in {real}, which is"),
+    (["train", "--data", "{root}", "--model", "resgru", "--out", "{root}"],
+     "--out {root}", "is"),
+    (["reproduce", "--preset", "test", "--data", "{root}", "--out", "{root}/S5",
+      "--only", "zero-velocity", "--quiet"],
+     "--out {root}/S5", "lies in {real}, which is"),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize("argv, output, where", OUTPUT_FOLDER_IN_DATA)
+def test_an_output_folder_in_the_data_folder_is_refused(capsys, tmp_path, monkeypatch, argv,
+                                                        output, where):  # fmt: skip
+    """Run folders inside the data would mix with the recordings (the reader then meets
+    folders where it expects S{n}/ and files): refused before anything is written."""
+    from data_tools.synthetic import write_dataset
+
+    root = tmp_path / "root"
+    write_dataset(root, subjects=(5,), n_frames=400)
+    monkeypatch.chdir(tmp_path)
+    before = snapshot(tmp_path)
+    names = {"root": "root", "real": root}
+    code, _, err = run_cli(capsys, *[a.format(**names) for a in argv])
+    assert code == 2, err
+    assert err == (
+        f"scrnn {argv[0]}: error: {output.format(**names)}: that {where.format(**names)} the "
+        "data folder --data root, which this command reads; an output never goes into an "
+        "input: choose a folder outside it\n"
+    )
+    assert snapshot(tmp_path) == before
+
+
+def test_a_run_folder_in_the_data_folder_is_refused_from_python_too(tmp_path):
+    from data_tools.synthetic import write_dataset
+    from scrnn_lite.config import RunConfig, TrainConfig, model_config
+    from scrnn_lite.errors import ConfigError
+    from scrnn_lite.train import train
+
+    root = write_dataset(tmp_path / "root", subjects=(5,), n_frames=400)
+    run = RunConfig(model_config("zero-velocity"), TrainConfig(data=str(root), iterations=1))
+    with pytest.raises(ConfigError, match="an output never goes into an input"):
+        train(run, root / "S5" / "run", progress=False)
+    assert not (root / "S5" / "run").exists()
+
+
 def test_an_output_beside_a_run_is_not_an_input(capsys, trained, tmp_path):
     run = tmp_path / "run"
     shutil.copytree(trained, run)
