@@ -18,6 +18,7 @@ from data_tools.synthetic import generate
 from scrnn_lite.checkpoint import LAST, config_differences, load_checkpoint
 from scrnn_lite.cli import main
 from scrnn_lite.config import RunConfig, TrainConfig, model_config
+from scrnn_lite.errors import ConfigError
 from scrnn_lite.evaluate import evaluate, load_run, paper_tables
 from scrnn_lite.registry import build_model
 from scrnn_lite.study import CORE, PRESETS, RESULTS, reproduce, select, study_runs
@@ -623,3 +624,16 @@ def test_a_result_file_that_is_no_runs_result_is_named(tmp_path, capsys, text):
     assert code == 2
     assert err.count("\n") == 1 and str(run_dir / RESULTS) in err
     assert "delete it to score the run again" in err
+
+
+def test_the_python_api_takes_the_obvious_forms_and_names_the_others(tmp_path):
+    say = []
+    assert reproduce("test", tmp_path / "a", "synthetic", only="zero-velocity,damped-velocity",
+                     progress=False, say=say.append, jobs="1", seed="0") == {}  # fmt: skip
+    assert sorted(p.name for p in (tmp_path / "a").iterdir() if p.is_dir()) == [
+        "damped-velocity", "zero-velocity"]  # fmt: skip
+    for kw, words in ((dict(jobs="two"), "jobs='two': give a whole number"),
+                      (dict(iterations=2.5), "iterations=2.5: give a whole number"),
+                      (dict(seed=True), "seed=True: give a whole number")):  # fmt: skip
+        with pytest.raises(ConfigError, match=re.escape(words)):
+            reproduce("test", tmp_path / "b", "synthetic", only=["zero-velocity"], **kw)

@@ -27,9 +27,14 @@ def reproduce(
     jobs: int = 1,
     seed: int | None = None,
 ) -> dict:
-    """Run the study (``only``: some of its runs) into ``out``; returns the failed runs.
+    """Run the study (``only``: some of its runs, a list or "a,b") into ``out``; returns the
+    failed runs.
     ``iterations`` scales the preset's budget (and its schedule) to that many steps;
     ``jobs`` runs that many side by side, each in a process of its own."""
+    only = [n for n in only.split(",") if n] if isinstance(only, str) else only
+    jobs = _count(jobs, "jobs")
+    iterations = None if iterations is None else _count(iterations, "iterations")
+    seed = None if seed is None else _count(seed, "seed")
     if jobs < 1:
         raise ConfigError(f"--jobs {jobs}: give a number of runs at a time >= 1")
     if jobs > 1 and int(os.environ.get("WORLD_SIZE", "1")) > 1:
@@ -57,6 +62,16 @@ def reproduce(
             import torch.distributed as dist
 
             dist.destroy_process_group()
+
+
+def _count(value, name: str) -> int:
+    """A whole number given as such or as its digits (``"2"``), else a clear error (the
+    range is checked where the number is used)."""
+    if isinstance(value, str) and value.strip().lstrip("-").isdigit():
+        value = int(value)
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ConfigError(f"{name}={value!r}: give a whole number")
+    return value
 
 
 class StudyLock(RunLock):
