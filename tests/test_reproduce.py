@@ -637,3 +637,29 @@ def test_the_python_api_takes_the_obvious_forms_and_names_the_others(tmp_path):
                       (dict(seed=True), "seed=True: give a whole number")):  # fmt: skip
         with pytest.raises(ConfigError, match=re.escape(words)):
             reproduce("test", tmp_path / "b", "synthetic", only=["zero-velocity"], **kw)
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_a_damaged_record_stops_its_run_alone_and_the_report_says_why(tmp_path, jobs):
+    """A damaged checkpoint or an unreadable results.json of one run: that run stops with
+    what to do, every other run goes on, and the report lists it with the reason."""
+    out, say = tmp_path / "study", []
+    assert reproduce("test", out, "synthetic", only="zero-velocity,resgru", progress=False,
+                     say=say.append) == {}  # fmt: skip
+    (out / "zero-velocity" / RESULTS).write_text("junk")
+    (out / "resgru" / RESULTS).unlink()
+    last = out / "resgru" / LAST
+    data = bytearray(last.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    last.write_bytes(bytes(data))
+    failed = reproduce("test", out, "synthetic", only="zero-velocity,resgru,damped-velocity",
+                       progress=False, say=say.append, jobs=jobs)  # fmt: skip
+    assert set(failed) == {"zero-velocity", "resgru"}
+    assert "results.json: not readable JSON" in failed["zero-velocity"]
+    assert "damaged checkpoint" in failed["resgru"]
+    assert failed["resgru"].endswith(f"to train resgru again from the start, delete its "
+                                     f"folder {out / 'resgru'}")  # fmt: skip
+    assert (out / "damped-velocity" / RESULTS).is_file()  # the others went on
+    report = (out / "report.md").read_text()
+    assert "- `resgru`: Res-GRU; baseline (stopped: " in report
+    assert "- `zero-velocity`: zero-velocity; baseline (stopped: " in report

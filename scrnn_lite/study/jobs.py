@@ -113,12 +113,16 @@ def run_parallel(study: Study, only, jobs: int) -> dict:
     from tqdm.auto import tqdm
 
     todo = select(study.runs, only)
-    states = {sr.name: study.status(sr) for sr in todo}
+    states = {sr.name: study._status_or_error(sr) for sr in todo}
+    failed: dict[str, str] = {}
     for i, sr in enumerate(todo, 1):
         if states[sr.name] == "finished":
             study.say(f"[{i}/{len(todo)}] {sr.name}: finished already; skipped")
-    left = [(i, sr) for i, sr in enumerate(todo, 1) if states[sr.name] != "finished"]
-    failed: dict[str, str] = {}
+        elif states[sr.name].startswith("error: "):  # its record; the others go on
+            failed[sr.name] = states[sr.name][7:]
+            study.say(f"[{i}/{len(todo)}] {sr.name}: stopped: {failed[sr.name]}")
+    left = [(i, sr) for i, sr in enumerate(todo, 1) if states[sr.name] == "new"
+            or states[sr.name] == "unfinished"]  # fmt: skip
     if left:
         threads = threads_per_job(jobs)
         study.say(
@@ -135,7 +139,7 @@ def run_parallel(study: Study, only, jobs: int) -> dict:
             bar.write(line) if study.progress else study.say(line)  # above the bar
 
         try:
-            failed = _Pool(study, jobs, threads, len(todo)).run(left, bar, say)
+            failed |= _Pool(study, jobs, threads, len(todo)).run(left, bar, say)
         finally:
             bar.close()
     study.write_report()

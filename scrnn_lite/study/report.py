@@ -21,7 +21,7 @@ from data_tools.h36m import ACTIONS
 from ..evaluate import paper_tables
 from ..outputs import write_text
 from .plots import PLOTS, write_plots
-from .runs import FAILED, base_name, command
+from .runs import base_name, command
 from .scores import ALL, SHORT, average, mean_of, merged, n_actions, per_action
 
 TABLE2_MS = (80, 400, 720, 1000)
@@ -352,10 +352,8 @@ def not_run(study, results: dict[str, dict]) -> list[str]:
     for sr in study.runs:
         if sr.name in results:
             continue
-        failed = study.out / sr.name / FAILED
-        why = ""
-        if failed.is_file():
-            why = " (stopped: " + json.loads(failed.read_text())["error"] + ")"
+        stopped = study.why_stopped(sr.name)
+        why = "" if stopped is None else f" (stopped: {stopped})"
         cmd = command(study.preset, study.out, sr.name, study.data, study.world_size)
         lines.append(f"- `{sr.name}`: {sr.row}; {sr.change}{why}  \n  `{cmd}`")
     return lines or ["Every run of the study has finished."]

@@ -17,7 +17,7 @@ from data_tools import protocol
 from data_tools.errors import DataError
 
 from ..checkpoint import LAST, load_checkpoint
-from ..errors import TrainingStopped
+from ..errors import ConfigError, TrainingStopped
 from ..outputs import write_text
 from .presets import UNTRAINED, VALIDATION_SUBJECT, Preset
 from .runs import (
@@ -146,6 +146,12 @@ class Study:
         return self._windows[key]
 
     # --- one run ---
+
+    def _status_or_error(self, sr: StudyRun) -> str:
+        try:
+            return self.status(sr)
+        except ConfigError as e:
+            return f"error: {e}"
 
     def status(self, sr: StudyRun) -> str:
         """The run's state: "finished", "unfinished" (a checkpoint to resume) or "new"."""
@@ -281,7 +287,10 @@ class Study:
     def run_one(self, sr: StudyRun, head: str) -> str | None:
         """Train and score one run unless it has finished; returns why it stopped, if it
         did."""
-        state = self._agree(self.status(sr) if self.rank == 0 else None)
+        state = self._agree(self._status_or_error(sr) if self.rank == 0 else None)
+        if state.startswith("error: "):  # this run's record; the study goes on with the others
+            self._say(f"{head}: stopped: {state[7:]}")
+            return state[7:]
         if state == "finished":
             self._say(f"{head}: finished already ({self.out / sr.name / RESULTS}); skipped")
             return None
@@ -296,11 +305,15 @@ class Study:
         )
         try:
             train_s, resumed_at = self.train_one(sr, resume=state == "unfinished")
-        except TrainingStopped as e:
+        except (TrainingStopped, ConfigError, DataError) as e:
+            why = str(e)
+            if state == "unfinished" and not isinstance(e, TrainingStopped | DataError):
+                why += (f"; to train {sr.name} again from the start, delete its folder "
+                        f"{self.out / sr.name}")  # fmt: skip
             if self.rank == 0:
-                write_text(self.out / sr.name / FAILED, json.dumps({"error": str(e)}), "--out")
-            self._say(f"{head}: stopped: {e}")
-            return str(e)
+                write_text(self.out / sr.name / FAILED, json.dumps({"error": why}), "--out")
+            self._say(f"{head}: stopped: {why}")
+            return why
         if self.rank == 0:
             (self.out / sr.name / FAILED).unlink(missing_ok=True)
             t0 = time.perf_counter()
@@ -322,13 +335,31 @@ class Study:
             self.say(msg)
 
     def results(self) -> dict[str, dict]:
-        """The finished runs' results, by name, in study order."""
+        """The finished runs' results, by name, in study order. A record that cannot be
+        read is left out (the report lists it among the runs not run, saying why)."""
         out = {}
+        self.unreadable: dict[str, str] = {}
         for sr in self.runs:
-            r = read_result(self.out / sr.name)
+            try:
+                r = read_result(self.out / sr.name)
+            except ConfigError as e:
+                self.unreadable[sr.name] = str(e)
+                continue
             if r is not None:
                 out[sr.name] = r
         return out
+
+    def why_stopped(self, name: str) -> str | None:
+        """Why a run that has no result stopped, as its ``failed.json`` says (None: it did
+        not stop, or it was not started)."""
+        if name in getattr(self, "unreadable", {}):
+            return self.unreadable[name]
+        try:
+            return str(json.loads((self.out / name / FAILED).read_text())["error"])
+        except FileNotFoundError:
+            return None
+        except (OSError, ValueError, KeyError, TypeError):
+            return f"{self.out / name / FAILED} says why, but cannot be read"
 
 
 def _fmt_s(seconds: float) -> str:
