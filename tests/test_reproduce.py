@@ -494,8 +494,9 @@ def test_a_run_stopped_before_its_first_checkpoint_starts_again(tmp_path, capsys
     other = tmp_path / "study" / "mhu"
     other.mkdir()
     (other / "notes.txt").write_text("mine")
-    code, _, err = run_cli(capsys, *args[:6], "mhu", *args[7:])
-    assert code == 2 and "notes.txt" in err and (other / "notes.txt").read_text() == "mine"
+    code, out, err = run_cli(capsys, *args[:6], "mhu", *args[7:])
+    assert code == 3 and "notes.txt" in out and (other / "notes.txt").read_text() == "mine"
+    assert err.startswith("scrnn reproduce: stopped: mhu")
 
 
 def test_a_finished_run_of_another_config_is_refused_naming_the_key(study, tmp_path, capsys):
@@ -505,7 +506,7 @@ def test_a_finished_run_of_another_config_is_refused_naming_the_key(study, tmp_p
     r = read(path)
     r["config"]["train"]["seed"] = 7
     path.write_text(json.dumps(r))
-    code, _, err = run_cli(
+    code, said, err = run_cli(
         capsys,
         "reproduce",
         "--preset",
@@ -517,9 +518,9 @@ def test_a_finished_run_of_another_config_is_refused_naming_the_key(study, tmp_p
         "--data",
         "synthetic",
     )
-    assert code == 2 and "Traceback" not in err
-    assert err.startswith("scrnn reproduce: error: ")
-    assert "train.seed: 7 -> 0" in err and "zero-velocity" in err
+    assert code == 3 and "Traceback" not in err  # that run stops; a study would go on
+    assert err.startswith("scrnn reproduce: stopped: zero-velocity")
+    assert "[1/1] zero-velocity: stopped: " in said and "train.seed: 7 -> 0" in said
 
 
 def test_only_an_unknown_run_is_exit_2(capsys, tmp_path):
@@ -618,12 +619,11 @@ def test_a_result_file_that_is_no_runs_result_is_named(tmp_path, capsys, text):
     run_dir = tmp_path / "study" / "resgru"
     run_dir.mkdir(parents=True)
     (run_dir / RESULTS).write_bytes(text.encode("latin-1"))
-    code, _, err = run_cli(capsys, "reproduce", "--preset", "test", "--out",
-                           tmp_path / "study", "--only", "resgru", "--data", "synthetic",
-                           "--quiet")  # fmt: skip
-    assert code == 2
-    assert err.count("\n") == 1 and str(run_dir / RESULTS) in err
-    assert "delete it to score the run again" in err
+    code, out, err = run_cli(capsys, "reproduce", "--preset", "test", "--out",
+                             tmp_path / "study", "--only", "resgru", "--data", "synthetic",
+                             "--quiet")  # fmt: skip
+    assert code == 3 and err.startswith("scrnn reproduce: stopped: resgru")
+    assert str(run_dir / RESULTS) in out and "delete it to score the run again" in out
 
 
 def test_the_python_api_takes_the_obvious_forms_and_names_the_others(tmp_path):
