@@ -65,30 +65,24 @@ class FlatWalk(torch.autograd.Function):
         Z, R = ZR[..., :n], ZR[..., n:]
         dsig = ZR * (1 - ZR)  # sigma'(a_s)
         # everything that does not depend on the incoming gradient, for all steps at once
-        # [dc | da_z] = g * by_g: one product for both, into adjacent columns of one buffer
-        by_g = torch.cat([Z * (1 - C * C), (C - prev) * dsig[..., :n]], -1)  # [S, B, 2n]
+        dc_by_g = Z * (1 - C * C)  # dc = g * this
+        dz_by_g = (C - prev) * dsig[..., :n]  # da_z = g * this
         dr_by_dRQ = prev * dsig[..., n:]  # da_r = d(RQ) * this
         carry = 1 - Z  # dQ_{s-1} = g * this + ...
-        grads = ZR.new_empty(S, B, 3 * n)  # per step [dc | da_z | da_r]
-        d_c, d_a = grads[..., :n], grads[..., n:]  # d_a = [da_z | da_r], [S, B, 2n]
+        d_a = torch.empty_like(ZR)  # [S, B, 2n]
+        d_c = torch.empty_like(C)  # [S, B, n]
         W_qT, W_cT = W_q.T, W_c.T
-        # the output gradient of step s-1 joins the chain in step s's last products
-        g_before = [torch.zeros_like(Q0), *g_states.unbind(0)[:-1]]  # 0 (none), 0, ..., S-2
-        # g lives in one buffer, seen as [B, n] and as [B, 1, n] (to broadcast over
-        # [dc | da_z]); every per-step view is made here, once
-        g3 = g_states[-1].unsqueeze(1).clone()  # total gradient of Q_S, [B, 1, n]
-        g = g3.view(B, n)
-        steps = zip(by_g.view(S, B, 2, n).unbind(0), grads[..., : 2 * n].view(S, B, 2, n).unbind(0),
-                    d_c.unbind(0), dr_by_dRQ.unbind(0), grads[..., 2 * n :].unbind(0),
-                    carry.unbind(0), R.unbind(0), d_a.unbind(0), g_before)  # fmt: skip
-        for by_g_s, out_s, dc, dr_dRQ, da_r, carry_s, R_s, da, g_out in reversed(list(steps)):
-            torch.mul(g3, by_g_s, out=out_s)  # [dc | da_z]
+        steps = zip(g_states.unbind(0), dc_by_g.unbind(0), dz_by_g.unbind(0),
+                    dr_by_dRQ.unbind(0), carry.unbind(0), R.unbind(0), d_a.unbind(0),
+                    d_a[..., :n].unbind(0), d_a[..., n:].unbind(0), d_c.unbind(0))  # fmt: skip
+        g = torch.zeros_like(Q0)
+        for g_out, dc_g, dz_g, dr_dRQ, carry_s, R_s, da, da_z, da_r, dc in reversed(list(steps)):
+            g = g + g_out  # total gradient of Q_s
+            torch.mul(g, dc_g, out=dc)
             dRQ = dc @ W_cT
+            torch.mul(g, dz_g, out=da_z)
             torch.mul(dRQ, dr_dRQ, out=da_r)
-            # dQ_{s-1} = g (1 - Z) + d(RQ) R + da W_q^T, plus step s-1's output gradient;
-            # addmm reads only its own inputs, so it may write over g
-            torch.addmm(torch.addcmul(torch.addcmul(g_out, g, carry_s), dRQ, R_s), da, W_qT,
-                        out=g)  # fmt: skip
+            g = torch.addmm(torch.addcmul(g * carry_s, dRQ, R_s), da, W_qT)
         RQ = R * prev
         d_Wq = prev.reshape(S * B, n).T @ d_a.reshape(S * B, 2 * n)
         d_Wc = RQ.reshape(S * B, n).T @ d_c.reshape(S * B, n)
