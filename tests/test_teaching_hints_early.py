@@ -1,4 +1,4 @@
-"""The self-checks of notebooks 01-03 name every usual slip: each wrong answer below is
+"""The self-checks of notebooks 01-04 name every usual slip: each wrong answer below is
 written the way a student writes it, fed to its check, and the check must fail it with
 the hint that names the slip (never a bare "entry [0, 0] is x, expected y")."""
 
@@ -165,3 +165,129 @@ def test_the_right_answers_still_pass(capsys):
     assert teaching.check_co_attention_context(attention.co_attention)
     assert teaching.check_sa_gru_step(cells.SAGRUCell.forward)
     assert teaching.check_h_joint_of_walk(teaching.h_joint_from_walk)
+
+
+# --- notebook 01: Rodrigues and the windows' generator --------------------------------------
+
+
+def rodrigues(r, *, swap=False):
+    theta = torch.linalg.norm(r, dim=-1, keepdim=True)
+    u = r / torch.where(theta > 0, theta, torch.ones_like(theta))
+    zero = torch.zeros_like(u[..., 0])
+    rows = [[zero, -u[..., 2], u[..., 1]], [u[..., 2], zero, -u[..., 0]],
+            [-u[..., 1], u[..., 0], zero]]  # fmt: skip
+    K = torch.stack([torch.stack(row, -1) for row in rows], -2)
+    s, c = torch.sin(theta)[..., None], torch.cos(theta)[..., None]
+    if swap:
+        s, c = c, s
+    return torch.eye(3, dtype=r.dtype) + s * K + (1 - c) * K @ K
+
+
+def test_rodrigues_with_sin_and_cos_swapped_is_named(capsys):
+    assert teaching.check_rodrigues(rodrigues)
+    swapped = teaching.check_rodrigues(lambda r: rodrigues(r, swap=True))
+    assert "(r = (0, 0, pi/2))" in swapped.message
+    assert "sin and cos are swapped" in hint_of(swapped)
+
+
+@pytest.mark.parametrize("make", [np.random.default_rng,
+                                  lambda seed: np.random.Generator(np.random.MT19937(seed))],
+                         ids=["default_rng", "Generator(MT19937)"])  # fmt: skip
+def test_window_starts_with_the_generator_api_is_named(capsys, make):
+    def window_starts(lengths, n_windows=8):
+        rng = make(1234567890)
+        return [(k % 2 + 1, int(rng.integers(16, lengths[k % 2] - 150))) for k in range(n_windows)]
+
+    result = teaching.check_window_starts(window_starts)
+    assert "legacy numpy.random.RandomState(1234567890)" in hint_of(result)
+
+
+# --- notebook 02: the temperature, weights not transposed, M changed in place ----------------
+
+
+def skeleton_attention(att, h_prev, F, *, scale_by_tau=False, transpose_U_eh=True):
+    U_eh = att.U_eh.T if transpose_U_eh else att.U_eh
+    e = torch.tanh((h_prev @ U_eh)[:, None] + F @ att.U_ef.T + att.b_e)
+    beta = e @ att.w_e
+    alpha = torch.softmax(beta * att.tau if scale_by_tau else beta / att.tau, -1)
+    return alpha, (alpha[:, :, None] * F).sum(1) / F.shape[1]
+
+
+def test_skeleton_attention_slips_are_named(capsys):
+    assert teaching.check_skeleton_attention(skeleton_attention)
+    times = teaching.check_skeleton_attention(lambda *a: skeleton_attention(*a, scale_by_tau=True))
+    assert "(the same with tau = 0.5)" in times.message
+    assert "beta / att.tau, not beta * att.tau" in hint_of(times)
+    raw = teaching.check_skeleton_attention(lambda *a: skeleton_attention(*a, transpose_U_eh=False))
+    assert "raised RuntimeError" in raw.message
+    assert hint_of(raw).startswith("U_eh ([4, 5]) maps a batch of row vectors x [..., 5]")
+
+
+def joint_attention(att, M, *, scale_by_tau=False, transpose=True):
+    M1 = M.sum(-1)
+    U_cb, U_cm = (att.U_cb.T, att.U_cm.T) if transpose else (att.U_cb, att.U_cm)
+    beta = torch.tanh((M1 @ U_cb)[:, :, None] + (M1 @ U_cm + att.b_c)[:, None]) @ att.w_c
+    beta = beta.masked_fill(torch.eye(M.shape[1], dtype=torch.bool), -torch.inf)
+    return torch.softmax(beta * att.tau if scale_by_tau else beta / att.tau, -1)
+
+
+def test_joint_attention_slips_are_named(capsys):
+    assert teaching.check_joint_attention(joint_attention)
+    times = teaching.check_joint_attention(lambda *a: joint_attention(*a, scale_by_tau=True))
+    assert "beta / att.tau, not beta * att.tau" in hint_of(times)
+    square = teaching.check_joint_attention(lambda *a: joint_attention(*a, transpose=False))
+    assert "M1 @ U runs without a shape error" in hint_of(square)
+
+
+def co_attention_in_place(alpha_e, alpha_kl, M):
+    G = M  # the same tensor: the next line changes the caller's M
+    G[..., :-1] *= alpha_e[:, None, None, :]
+    return torch.einsum("bkl,blcj->bkcj", alpha_kl, G) / (M.shape[1] - 1)
+
+
+def test_a_co_attention_that_changes_M_in_place_is_told_so(capsys):
+    result = teaching.check_co_attention_context(co_attention_in_place)
+    assert result.message.startswith(f"{teaching.FAIL_MARK} co_attention_context: changed its "
+                                     "input M in place (B = 2, K = 4 joints")  # fmt: skip
+    assert "M.clone()" in hint_of(result)
+    assert teaching.check_co_attention_context(attention.co_attention)  # the inputs are intact
+
+
+def test_an_sa_gru_with_a_rectangular_weight_not_transposed_names_it(capsys):
+    def untransposed(cell, x, h, h_a):
+        return sa_gru(cell, x @ cell.W_zx, h, h_a)
+
+    result = teaching.check_sa_gru_step(untransposed)
+    assert "raised RuntimeError" in result.message
+    assert "W_zx, W_rx, W_cx, W_za, W_ra ([5, 6])" in hint_of(result)
+
+
+# --- notebook 04: the weights and the weighted gram matrix ---------------------------------
+
+
+def rbf_weights(frames, tau, *, reduce="sum"):
+    sq = getattr((frames[:, :, None] - frames[:, None]) ** 2, reduce)(-1)
+    return torch.exp(-sq / tau**2)
+
+
+def test_rbf_weights_with_a_mean_over_the_values_is_named(capsys):
+    assert teaching.check_rbf_weights(rbf_weights)
+    result = teaching.check_rbf_weights(lambda x, tau: rbf_weights(x, tau, reduce="mean"))
+    assert ".mean(-1) divides it by D" in hint_of(result)
+
+
+def weighted_gram(frames, I, t, *, column=lambda t: t - 1, power=1):
+    A = I[:, :t, column(t), None] ** power * frames[:, :t]
+    return A @ A.transpose(1, 2)
+
+
+def test_weighted_gram_slips_are_named(capsys):
+    assert teaching.check_weighted_gram(weighted_gram)
+    late = teaching.check_weighted_gram(lambda x, I, t: weighted_gram(x, I, t, column=lambda t: t))
+    assert "(the worked example, tau = 1, t' = 2)" in late.message
+    assert "I[:, :t, t] is the next frame's column" in hint_of(late)
+
+    def squared(x, I, t):
+        return I[:, :t, t - 1, None] ** 2 * (x[:, :t] @ x[:, :t].transpose(1, 2))
+
+    assert "I[i, t']^2 on row i" in hint_of(teaching.check_weighted_gram(squared))

@@ -13,6 +13,18 @@ import torch
 from .answers import Case, CheckResult, _seeded, orthogonal, proper_rotation, run_check
 
 
+def _rodrigues_swapped(r: torch.Tensor) -> torch.Tensor:
+    """Rodrigues' formula with sin and cos swapped, ``I + cos(theta) K + (1 - sin(theta))
+    K^2``: a known mistake."""
+    theta = torch.linalg.norm(r, dim=-1, keepdim=True)[..., None]  # [..., 1, 1]
+    u = r / torch.where(theta[..., 0] > 0, theta[..., 0], torch.ones_like(theta[..., 0]))
+    zero = torch.zeros_like(u[..., 0])
+    K = torch.stack([torch.stack([zero, -u[..., 2], u[..., 1]], -1),
+                     torch.stack([u[..., 2], zero, -u[..., 0]], -1),
+                     torch.stack([-u[..., 1], u[..., 0], zero], -1)], -2)  # fmt: skip
+    return torch.eye(3, dtype=r.dtype) + torch.cos(theta) * K + (1 - torch.sin(theta)) * K @ K
+
+
 def check_rodrigues(fn: Callable) -> CheckResult:
     """Exercise (01): ``fn(r)`` axis-angle [..., 3] -> rotation matrices [..., 3, 3]
     (float64 in, float64 out), against :func:`data_tools.rotations.expmap_to_rotmat`.
@@ -34,7 +46,9 @@ def check_rodrigues(fn: Callable) -> CheckResult:
     ]  # fmt: skip
     mistakes = [
         ("that is R^T, the rotation by -r: check the signs in K", lambda r: expmap_to_rotmat(-r)),
-    ]
+        ("sin and cos are swapped: R = I + sin(theta) K + (1 - cos(theta)) K^2 (a quarter turn "
+         "then gives the identity: cos(pi/2) = 0 and 1 - sin(pi/2) = 0)", _rodrigues_swapped),
+    ]  # fmt: skip
     return run_check(
         "rodrigues", fn, cases, expmap_to_rotmat, properties=[orthogonal, proper_rotation],
         mistakes=mistakes, rtol=1e-9, atol=1e-12,
@@ -62,9 +76,11 @@ def check_non_bone_steps(fn: Callable) -> CheckResult:
     return run_check("non_bone_steps", fn, cases, non_bone_steps, mistakes=mistakes, item="step")
 
 
-def _window_starts_generator(lengths, n_windows=8):
-    """The protocol's draws made with numpy's Generator API instead: a known mistake."""
-    rng = np.random.default_rng(1234567890)
+def _window_starts_generator(lengths, n_windows=8, bit_generator=np.random.PCG64):
+    """The protocol's draws made with numpy's Generator API instead (``default_rng`` is the
+    Generator on PCG64; ``Generator(MT19937(seed))`` seeds its Mersenne Twister otherwise
+    than the legacy RandomState): a known mistake."""
+    rng = np.random.Generator(bit_generator(1234567890))
     return [(k % 2 + 1, int(rng.integers(16, lengths[k % 2] - 150))) for k in range(n_windows)]
 
 
@@ -95,6 +111,12 @@ def check_window_starts(fn: Callable) -> CheckResult:
             "numpy.random.default_rng draws other numbers from the same seed; the "
             "protocol uses a fresh legacy numpy.random.RandomState(1234567890)",
             _window_starts_generator,
+        ),
+        (
+            "numpy's Generator API draws other numbers from the same seed, even on an MT19937 "
+            "(Generator(MT19937(seed)) seeds it otherwise than the legacy generator does); the "
+            "protocol uses a fresh legacy numpy.random.RandomState(1234567890) and its randint",
+            lambda lengths, n: _window_starts_generator(lengths, n, np.random.MT19937),
         ),
         (
             "the start is the first observed frame; do not add the 50 observed frames",

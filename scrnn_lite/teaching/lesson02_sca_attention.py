@@ -5,19 +5,55 @@ by exercise: 1 :func:`check_skeleton_attention`, 2 :func:`check_joint_attention`
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import contextlib
+import io
+import re
+from collections.abc import Callable, Sequence
 
 import torch
 
 from .answers import (
+    FAIL_MARK,
     Case,
     CheckResult,
+    _call,
     _randn,
+    _report,
     _seeded_module,
     rows_sum_to_one,
     run_check,
     zero_diagonal,
 )
+
+_NOT_MULTIPLIABLE = re.compile(r"cannot be multiplied \((\d+)x(\d+) and (\d+)x(\d+)\)")
+
+
+def _with_shape_hint(exercise: str, cases: Sequence[Case], run: Callable[[], CheckResult]):
+    """``run()`` (a check), with a hint added when the answer raised torch's "cannot be
+    multiplied" on a case: it names the weight not transposed (the parameters of the
+    case's first argument, a module, whose shape is the second matrix's). The line is
+    printed once, amended or as ``run`` printed it."""
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        result = run()
+    found = None if result.ok else _NOT_MULTIPLIABLE.search(result.message)
+    case = next((c for c in cases if f"({c.label})" in result.message), None)
+    if found is None or case is None or " raised RuntimeError: " not in result.message:
+        print(printed.getvalue(), end="")
+        return result
+    rows, cols = int(found[3]), int(found[4])
+    module = case.args[0]
+    names = [name for name, p in getattr(module, "named_parameters", list)()
+             if tuple(p.shape) == (rows, cols)]  # fmt: skip
+    which = f"{', '.join(names)} ([{rows}, {cols}])" if names else "a weight W"
+    verb = "map" if len(names) > 1 else "maps"
+    hint = (
+        f"{which} {verb} a batch of row vectors x [..., {cols}] as x @ W.T, to [..., {rows}]; "
+        f"x @ W multiplies by W untransposed, whose {rows} rows do not fit the {cols} values "
+        "of x"
+    )
+    text = result.message.removeprefix(f"{FAIL_MARK} {exercise}: ")
+    return _report(exercise, False, f"{text}. Hint: {hint}")
 
 
 def _skeleton_parts(att, h_prev, F, *, tau=None, mean=True, weighted=True, dim=-1):
@@ -51,6 +87,9 @@ def check_skeleton_attention(fn: Callable) -> CheckResult:
     mistakes = [
         ("softmax(beta, tau) divides the scores by tau before the softmax (att.tau)",
          lambda a, h, F: _skeleton_parts(a, h, F, tau=1.0)),
+        ("softmax(beta, tau) divides the scores by tau: beta / att.tau, not beta * att.tau "
+         "(a small tau sharpens the weights)",
+         lambda a, h, F: _skeleton_parts(a, h, F, tau=1.0 / a.tau)),
         ("Eq. 7 takes the mean over the T frames: h_a = (1/T) sum_j alpha^e_j F(:, j)",
          lambda a, h, F: _skeleton_parts(a, h, F, mean=False)),
         ("h_a averages the weighted frames F_a(:, j) = alpha^e_j F(:, j), not the frames",
@@ -58,17 +97,22 @@ def check_skeleton_attention(fn: Callable) -> CheckResult:
         ("the softmax runs over the T frames, the last axis of beta [B, T]",
          lambda a, h, F: _skeleton_parts(a, h, F, dim=0)),
     ]  # fmt: skip
-    return run_check(
+    return _with_shape_hint("skeleton_attention", cases, lambda: run_check(
         "skeleton_attention", fn, cases, lambda a, h, F: a(h, F), properties=[rows_sum_to_one],
         mistakes=mistakes, rtol=1e-9, atol=1e-12, parts=("alpha_e", "h_a"),
-    )  # fmt: skip
+    ))  # fmt: skip
 
 
-def _joint_weights(att, M, *, swap=False, mean=False, tau=None, mask="before", dim=-1):
-    """Eq. 13-14 written out, with the switches that make the usual mistakes."""
+def _joint_weights(att, M, *, swap=False, mean=False, tau=None, mask="before", dim=-1,
+                   untransposed=()):  # fmt: skip
+    """Eq. 13-14 written out, with the switches that make the usual mistakes;
+    ``untransposed`` names the weights ("query", "key") used as ``M1 @ U`` (square
+    [3, 3] when a_c = 3, so no shape error)."""
     M1 = M.mean(-1) if mean else M.sum(-1)  # [B, K, 3]
     U_query, U_key = (att.U_cm, att.U_cb) if swap else (att.U_cb, att.U_cm)
-    u, v = M1 @ U_query.T, M1 @ U_key.T + att.b_c  # [B, K, a_c]
+    U_query = U_query if "query" in untransposed else U_query.T
+    U_key = U_key if "key" in untransposed else U_key.T
+    u, v = M1 @ U_query, M1 @ U_key + att.b_c  # [B, K, a_c]
     beta = torch.tanh(u[:, :, None] + v[:, None, :]) @ att.w_c  # [B, K, K]
     eye = torch.eye(M.shape[1], dtype=torch.bool)
     if mask == "before":
@@ -107,16 +151,23 @@ def check_joint_attention(fn: Callable) -> CheckResult:
          lambda a, M: _joint_weights(a, M, mean=True)),
         ("softmax(beta, tau) divides the scores by tau before the softmax (att.tau)",
          lambda a, M: _joint_weights(a, M, tau=1.0)),
+        ("softmax(beta, tau) divides the scores by tau: beta / att.tau, not beta * att.tau "
+         "(a small tau sharpens the weights)",
+         lambda a, M: _joint_weights(a, M, tau=1.0 / a.tau)),
         ("the softmax runs over the key joints l, the last axis of beta [B, K, K]",
          lambda a, M: _joint_weights(a, M, dim=-2)),
         ("that is alpha transposed, alpha_lk: row k holds the query joint k's weights over "
          "the keys l, so return the softmax as it is, without .transpose or .T",
          lambda a, M: _joint_weights(a, M).transpose(-1, -2)),
     ]  # fmt: skip
-    return run_check(
+    square = ("U_cb and U_cm [a_c, 3] map the sums M_k 1 [B, K, 3] as M1 @ U.T; with a_c = 3 "
+              "they are square, so M1 @ U runs without a shape error but is U^T")  # fmt: skip
+    mistakes += [(square, lambda a, M, u=u: _joint_weights(a, M, untransposed=u))
+                 for u in (("query", "key"), ("query",), ("key",))]  # fmt: skip
+    return _with_shape_hint("joint_attention", cases, lambda: run_check(
         "joint_attention", fn, cases, lambda a, M: a(M),
         properties=[zero_diagonal, rows_sum_to_one], mistakes=mistakes, rtol=1e-9, atol=1e-12,
-    )  # fmt: skip
+    ))  # fmt: skip
 
 
 def _softmax_off_diagonal(beta: torch.Tensor) -> torch.Tensor:
@@ -147,7 +198,8 @@ def check_co_attention_context(fn: Callable) -> CheckResult:
     """Exercise (02): ``fn(alpha_e, alpha_kl, M)`` -> ``O`` [B, K, 3, T+1], Eq. 15-16, for
     skeleton weights ``alpha_e`` [B, T], joint weights ``alpha_kl`` [B, K, K] (zero
     diagonal) and joint maps ``M`` [B, K, 3, T+1], against
-    :func:`scrnn_lite.attention.co_attention`."""
+    :func:`scrnn_lite.attention.co_attention`. The inputs are given as copies: an answer
+    that changes one in place fails, whatever it returns."""
     from ..attention import co_attention
 
     def inputs(B, K, T, seed):
@@ -177,5 +229,35 @@ def check_co_attention_context(fn: Callable) -> CheckResult:
     )
     mistakes += [(last_column, lambda e, a, M, how=how: _co_context(e, a, M, last=how))
                  for how in ("shifted", "repeat", "mean")]  # fmt: skip
+    changed = _changed_input_report("co_attention_context", fn, cases,
+                                   ("alpha_e", "alpha_kl", "M"), _IN_PLACE_HINT)  # fmt: skip
+    if changed is not None:
+        return changed
     return run_check("co_attention_context", fn, cases, co_attention, mistakes=mistakes,
                      rtol=1e-9, atol=1e-12)  # fmt: skip
+
+
+_IN_PLACE_HINT = (
+    "weigh a copy and leave M as it was: G = M.clone(), then G[..., :-1] = alpha_e[:, None, "
+    "None, :] * M[..., :-1] (G = M alone is the same tensor under a second name, and "
+    "M[..., :-1] *= ... changes the caller's joint maps, which the rest of the step still reads)"
+)
+
+
+def _changed_input_report(
+    exercise: str, fn: Callable, cases: Sequence[Case], names: Sequence[str], hint: str
+) -> CheckResult | None:
+    """The report of ``fn`` changing one of its tensor inputs (given as copies, compared
+    with the originals after the call), whatever it returns; None when it changes none
+    (or fails: the general check reports that)."""
+    for case in cases:
+        given = tuple(a.clone() if isinstance(a, torch.Tensor) else a for a in case.args)
+        _, failure = _call(fn, Case(given, case.label, case.kwargs))
+        if failure is not None:
+            return None
+        for name, g, a in zip(names, given, case.args):
+            if isinstance(a, torch.Tensor) and not torch.equal(g, a):
+                text = (f"changed its input {name} in place ({case.label}); the check compares "
+                        "with the inputs as they were given")  # fmt: skip
+                return _report(exercise, False, f"{text}. Hint: {hint}")
+    return None

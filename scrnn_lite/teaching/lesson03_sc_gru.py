@@ -11,6 +11,7 @@ from collections.abc import Callable
 import torch
 
 from .answers import Case, CheckResult, _randn, _seeded_module, run_check
+from .lesson02_sca_attention import _with_shape_hint
 
 
 def _sa_gru(cell, x, h, h_a, *, torch_reset=False, swap_z=False, context=True, in_cand=None,
@@ -72,8 +73,9 @@ def check_sa_gru_step(fn: Callable) -> CheckResult:
          "square, so h @ W runs without a shape error but is W^T h",
          lambda c, x, h, a: _sa_gru(c, x, h, a, untransposed=True)),
     ]  # fmt: skip
-    return run_check("sa_gru_step", fn, cases, lambda c, x, h, a: c(x, h, a),
-                     mistakes=mistakes, rtol=1e-9, atol=1e-12)  # fmt: skip
+    return _with_shape_hint("sa_gru_step", cases, lambda: run_check(
+        "sa_gru_step", fn, cases, lambda c, x, h, a: c(x, h, a), mistakes=mistakes, rtol=1e-9,
+        atol=1e-12))  # fmt: skip
 
 
 def _vec_product(W, X, column_major=False, untransposed=False):

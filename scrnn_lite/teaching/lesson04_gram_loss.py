@@ -57,6 +57,9 @@ def check_rbf_weights(fn: Callable) -> CheckResult:
         ("divide by tau squared, not tau", lambda x, tau: torch.exp(-sq_dist(x) / tau)),
         ("the exponent is negative: exp(-distance / tau^2)",
          lambda x, tau: torch.exp(sq_dist(x) / tau**2)),
+        ("||x_i - x_j||^2 sums the squared differences over the D values (.sum(-1)); "
+         ".mean(-1) divides it by D",
+         lambda x, tau: torch.exp(-sq_dist(x) / x.shape[-1] / tau**2)),
     ]  # fmt: skip
     return run_check(
         "rbf_weights", fn, cases, rbf_weights, properties=[symmetric, unit_diagonal],
@@ -92,6 +95,15 @@ def check_weighted_gram(fn: Callable) -> CheckResult:
     def weighted_once(x, I, t):
         return I[:, :t, t - 1, None] * unweighted(x, I, t)
 
+    def next_column(x, I, t):
+        if t >= I.shape[-1]:  # I[:, :t, t] is out of range there: no answer to compare
+            return torch.full((x.shape[0], t, t), float("nan"), dtype=x.dtype)
+        A = I[:, :t, t, None] * x[:, :t]
+        return A @ A.transpose(1, 2)
+
+    def squared_weights(x, I, t):
+        return I[:, :t, t - 1, None] ** 2 * unweighted(x, I, t)
+
     def a_transpose_a(x, I, t):
         A = I[:, :t, t - 1, None] * x[:, :t]
         return A.transpose(1, 2) @ A
@@ -100,6 +112,11 @@ def check_weighted_gram(fn: Callable) -> CheckResult:
         ("each frame i is weighted by I[i, t'], its similarity to frame t'", unweighted),
         ("A = D X and G = A A^T, so entry (i, j) carries both I[i, t'] and I[j, t']",
          weighted_once),
+        ("A = D X and G = A A^T, so entry (i, j) carries I[i, t'] I[j, t'], one weight of each "
+         "frame; I[i, t']^2 on row i weighs only the row's frame", squared_weights),
+        ("t is 1-based (t' = 1 .. T'), the indices 0-based: frame t' is row and column t - 1 "
+         "of I, so its weights are I[:, :t, t - 1]; I[:, :t, t] is the next frame's column",
+         next_column),
         ("G = A A^T, one row and one column per frame ([t', t']); A^T A is [D, D], the inner "
          "products of the values over the frames (the same shape here only because D = t')",
          a_transpose_a),
