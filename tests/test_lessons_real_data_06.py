@@ -163,3 +163,13 @@ def test_the_slowest_action_of_the_verdict_is_the_data_s(real_run, windows):
     slowest = min(at80, key=at80.get)
     assert f"On {slowest}, the slowest action here by zero-velocity's error at 80 ms" in text
     assert np.isfinite(at80[slowest])
+
+
+def test_the_shipped_scrnn_is_said_to_run_the_literal_left3x3_spatial_gru(real_run):
+    from scrnn_lite.pretrained import load_pretrained
+
+    text, _ = real_run
+    assert load_pretrained("scrnn-h36m").run_config.model.spatial_weights == "left3x3"
+    line = next(s for s in text.splitlines() if s.startswith("- **the spatial GRU**"))
+    assert "`scrnn-h36m` runs the spatial GRU under the literal `left3x3` reading" in line
+    assert "the history in the co-attention map cannot reach the prediction" in line

@@ -181,3 +181,216 @@ def test_06s_sentences_name_the_horizons_in_words():
     assert words([320, 400, 560, 640, 720], hz) == "from 320 to 720 ms"
     assert words([80, 160, 1000], hz) == "at 80, 160 and 1000 ms"
     assert words([560], hz) == "at 560 ms only"
+
+
+# --- notebook 05: the slips of the update, the clipping and the schedule ----------------
+
+
+def _update_zero_grad_after_step(model, loss, optimizer, grad_clip):
+    loss.backward()
+    if grad_clip is not None:
+        torch.nn.utils.clip_grad_norm_(model.parameters(), grad_clip)
+    optimizer.step()
+    optimizer.zero_grad()  # too late: a gradient left before this call is stepped on
+
+
+def test_an_update_that_clears_the_gradient_after_the_step_fails_with_its_hint():
+    result = teaching.check_update(_update_zero_grad_after_step)
+    assert not result
+    assert result.message.startswith(f"{FAIL_MARK} update: after step 2 the weights differ")
+    assert "Hint: clear the gradients before loss.backward(), not after optimizer.step()" in (
+        result.message
+    )
+    from scrnn_lite.teaching import lesson05_training
+
+    never = teaching.check_update(lesson05_training._update_no_zero_grad)
+    assert never.message.startswith(f"{FAIL_MARK} update: after step 2 the weights differ")
+    assert "Hint: gradients add up over backward() calls" in never.message  # told apart
+
+    def model_zero_grad(model, loss, optimizer, grad_clip):
+        model.zero_grad()
+        loss.backward()
+        if grad_clip is not None:
+            torch.nn.utils.clip_grad_norm_(model.parameters(), grad_clip)
+        optimizer.step()
+
+    assert teaching.check_update(model_zero_grad)  # clearing first, either way, passes
+
+
+def test_the_update_check_hands_over_a_gradient_before_step_2():
+    from scrnn_lite.teaching import lesson05_training as lesson
+
+    seen = []
+
+    def watch(model, loss, optimizer, grad_clip):
+        seen.append(any(p.grad is not None and p.grad.abs().sum() > 0 for p in model.parameters()))
+        optimizer.zero_grad()
+        loss.backward()
+        if grad_clip is not None:
+            torch.nn.utils.clip_grad_norm_(model.parameters(), grad_clip)
+        optimizer.step()
+
+    assert teaching.check_update(watch)
+    assert lesson._UPDATE_STALE_GRAD_AT == 2
+    assert seen[:3] == [False, True, True]  # step 1 from none; step 2 after the stray one
+
+
+def test_clipping_values_instead_of_the_norm_is_named_in_both_exercises():
+    def clip_values(model, loss, optimizer, grad_clip):
+        optimizer.zero_grad()
+        loss.backward()
+        if grad_clip is not None:
+            torch.nn.utils.clip_grad_value_(model.parameters(), grad_clip)
+        optimizer.step()
+
+    update = teaching.check_update(clip_values)
+    assert not update and "(SGD with momentum 0.9, grad_clip 0.03)" in update.message
+    assert "Hint: clip the norm: clip_grad_norm_" in update.message
+    assert "clip_grad_value_ cuts each entry" in update.message
+    clamp = teaching.check_clip_grad_norm(lambda grads, c: [g.clamp(-c, c) for g in grads])
+    assert not clamp and "Hint: scale every gradient by one factor" in clamp.message
+    assert "clip_grad_value_" in clamp.message
+
+
+def test_rounding_the_number_of_drops_is_told_it_is_floor_division():
+    rounded = teaching.check_step_decay(lambda s, lr, d, e: lr * d ** round(s / e))
+    assert not rounded and "at step 9 (lr 0.5, decay 0.1, every 10)" in rounded.message
+    assert "floor division" in rounded.message and "round(step / every)" in rounded.message
+    assert "the first drop comes at step `every`" not in rounded.message  # (step + 1) // every's
+    ceiling = teaching.check_step_decay(lambda s, lr, d, e: lr * d ** math.ceil(s / e))
+    assert "floor division" in ceiling.message and "math.ceil" in ceiling.message
+    early = teaching.check_step_decay(lambda s, lr, d, e: lr * d ** ((s + 1) // e))
+    assert "the first drop comes at step `every`" in early.message  # its own hint still
+
+
+def test_one_minus_decay_is_named():
+    result = teaching.check_step_decay(lambda s, lr, d, e: lr * (1 - d) ** (s // e))
+    assert not result and "at step 10 (lr 0.5, decay 0.1, every 10)" in result.message
+    assert "Hint: decay is the factor each drop multiplies the rate by" in result.message
+    assert "not (1 - decay)" in result.message
+
+
+# --- notebook 06: the root, the norm, the axis, the unit, the joints, the frame -------------
+
+
+def _euler_of_all_33_triples(frames):
+    from data_tools.rotations import expmap_to_euler
+
+    f = np.asarray(frames, dtype=np.float64)
+    return expmap_to_euler(f.reshape(len(f), 33, 3)).reshape(f.shape)
+
+
+def _masked(pred, truth):
+    keep = truth.std(axis=0) > 1e-4
+    return (pred - truth[: len(pred)]) * keep  # [F, 99]
+
+
+def test_the_root_counted_gets_the_hint_the_exercise_promises():
+    from data_tools import protocol
+
+    def all_33(predicted, future):
+        diff = _masked(_euler_of_all_33_triples(predicted), _euler_of_all_33_triples(future))
+        return np.sqrt((diff**2).sum(-1))
+
+    def root_put_back(predicted, future):
+        pred, truth = protocol.to_euler(predicted), protocol.to_euler(future)
+        pred[:, :6], truth[:, :6] = predicted[:, :6], future[:, :6]
+        return np.sqrt((_masked(pred, truth) ** 2).sum(-1))
+
+    for wrong in (all_33, root_put_back):
+        result = teaching.check_euler_error(wrong)
+        assert not result
+        assert "(zero-velocity: 10 copies of the last observed frame)" in result.message
+        assert "Hint: values 0-5 (the root's displacement and rotation) are set to zero" in (
+            result.message
+        )
+        assert "expmap_to_euler on all 33 triples" in result.message
+
+
+def test_an_euler_error_without_the_square_root_or_on_the_wrong_axis_is_named():
+    from data_tools import protocol
+
+    def squares(predicted, future, axis=-1, root=True):
+        diff = _masked(protocol.to_euler(predicted), protocol.to_euler(future))
+        total = (diff**2).sum(axis)
+        return np.sqrt(total) if root else total
+
+    no_root = teaching.check_euler_error(lambda p, f: squares(p, f, root=False))
+    assert not no_root and "take the square root of their sum of squares" in no_root.message
+    frames_axis = teaching.check_euler_error(lambda p, f: squares(p, f, axis=0))
+    assert frames_axis.message.startswith(
+        f"{FAIL_MARK} euler_error: returned shape (99,), expected (10,) (zero-velocity"
+    )
+    assert "Hint: one error per predicted frame" in frames_axis.message
+    assert "(axis=-1, the last), not over the frames (axis=0)" in frames_axis.message
+    one_number = teaching.check_euler_error(lambda p, f: squares(p, f, axis=None))
+    assert "not one number for the whole window" in one_number.message
+    assert teaching.check_euler_error(squares)
+
+
+def test_mpjpe_in_cm_or_over_17_joints_is_named():
+    from data_tools.kinematics import forward_kinematics
+    from data_tools.skeleton import joint_layout
+
+    def distances(predicted, truth):
+        return np.linalg.norm(forward_kinematics(predicted) - forward_kinematics(truth), axis=-1)
+
+    cm = teaching.check_mpjpe_error(lambda p, t: distances(p, t).mean(-1) / 10)
+    assert not cm and "Hint: MPJPE is in mm" in cm.message and "the value in cm" in cm.message
+    metres = teaching.check_mpjpe_error(lambda p, t: distances(p, t).mean(-1) / 1000)
+    assert "the value in m)" in metres.message
+    seventeen = list(joint_layout("paper17").joints_32)
+    joints17 = teaching.check_mpjpe_error(lambda p, t: distances(p, t)[:, seventeen].mean(-1))
+    assert not joints17 and "Hint: the mean over all 32 joints" in joints17.message
+    assert "not over the 17 the model predicts" in joints17.message
+
+
+def test_a_horizon_two_frames_early_is_named():
+    def table(errors, horizons_ms):
+        rows = [e.mean(axis=0)[[ms // 40 - 2 for ms in horizons_ms]] for e in errors.values()]
+        return np.array(rows + [np.mean(rows, axis=0)])
+
+    result = teaching.check_horizon_scores(table)
+    assert not result and "raised" not in result.message
+    assert "Hint: future frame 0 is already 40 ms ahead: h ms is frame h / 40 - 1" in (
+        result.message
+    )
+
+
+def test_the_error_curves_of_06_name_the_unit_of_their_axis():
+    import matplotlib.pyplot as plt
+
+    from data_tools.protocol import ProtocolResult
+    from scrnn_lite import viz
+
+    curve = np.linspace(0.1, 1.0, 25)
+    horizons = (80, 400, 1000)
+    result = ProtocolResult(5, "srnn8", "euler", horizons,
+                            {"walking": {ms: float(curve[ms // 40 - 1]) for ms in horizons}},
+                            {}, {}, {"walking": curve})  # fmt: skip
+    for metric, label in (("euler", "Euler-angle error (rad)"), ("mpjpe_mm", "MPJPE (mm)")):
+        fig = viz.show_error_curves({"zero-velocity": {metric: result}}, metric=metric)
+        assert fig.axes[0].get_ylabel() == label
+        plt.close(fig)
+
+
+# --- notebook 06: the sentences about the shipped models ---------------------------------
+
+
+def test_the_spatial_gru_of_each_shipped_scrnn_is_said_from_its_config():
+    from scrnn_lite.pretrained import load_pretrained
+    from scrnn_lite.teaching.lesson06_evaluation import _spatial_gru_in_words as words
+
+    runs = {name: load_pretrained(name) for name in ("scrnn-synthetic", "resgru-synthetic")}
+    assert runs["scrnn-synthetic"].run_config.model.spatial_weights == "flatten"
+    flatten = words(runs)
+    assert flatten.startswith("`scrnn-synthetic` runs the spatial GRU under the kit's default "
+                              "`flatten` reading (config `spatial_weights`)")  # fmt: skip
+    assert "reaches the prediction" in flatten and "resgru" not in flatten
+    shipped = load_pretrained("scrnn-h36m")
+    assert shipped.run_config.model.spatial_weights == "left3x3"
+    literal = words({"scrnn-h36m": shipped})
+    assert literal.startswith("`scrnn-h36m` runs the spatial GRU under the literal `left3x3`")
+    assert "the history in the co-attention map cannot reach the prediction" in literal
+    assert "only the last column of the spatial GRU's state is read" in literal
+    assert words({"resgru-synthetic": runs["resgru-synthetic"]}) == ""

@@ -51,14 +51,41 @@ def step_decay(step: int, lr: float, decay: float, every: int) -> float:
     return learning_rate(step, TrainConfig(learning_rate=lr, lr_decay=decay, lr_decay_every=every))
 
 
+_FLOOR = ("the number of drops so far is step // every, floor division: it rounds down, so "
+          "steps 0 .. every - 1 have had none")  # fmt: skip
+
 STEP_DECAY_MISTAKES: tuple[Mistake, ...] = (
     ("the rate drops once every `every` steps, not at every step: decay ** (step // every)",
      lambda step, lr, decay, every: lr * decay**step),
     ("step // every is a whole number (floor division); step / every would decay smoothly",
      lambda step, lr, decay, every: lr * decay ** (step / every)),
+    (f"{_FLOOR}; round(step / every) rounds to the nearest and drops half an interval early",
+     lambda step, lr, decay, every: lr * decay ** round(step / every)),
+    (f"{_FLOOR}; math.ceil(step / every) drops at step 1 already",
+     lambda step, lr, decay, every: lr * decay ** math.ceil(step / every)),
     ("at step 0 the rate is lr itself and the first drop comes at step `every`",
      lambda step, lr, decay, every: lr * decay ** ((step + 1) // every)),
+    ("decay is the factor each drop multiplies the rate by (0.95 keeps 95% of it), not the "
+     "share it takes away: decay ** (step // every), not (1 - decay) ** (step // every)",
+     lambda step, lr, decay, every: lr * (1 - decay) ** (step // every)),
 )  # fmt: skip
+
+
+def _step_decay_hint(fn: Callable, lr: float, decay: float, every: int, steps) -> str | None:
+    """The hint of the mistake that ``fn`` makes at every step of one schedule (a slip
+    that agrees with another at the step that failed is told apart by the others)."""
+    got = []
+    for step in steps:
+        value, failure = _call(fn, Case((step, lr, decay, every), ""))
+        value = None if failure is not None else _number(value)
+        if value is None:
+            return None
+        got.append(value)
+    for hint, wrong in STEP_DECAY_MISTAKES:
+        if all(math.isclose(v, wrong(s, lr, decay, every), rel_tol=1e-9, abs_tol=1e-15)
+               for v, s in zip(got, steps)):  # fmt: skip
+            return hint
+    return None
 
 
 def check_step_decay(fn: Callable) -> CheckResult:
@@ -79,9 +106,7 @@ def check_step_decay(fn: Callable) -> CheckResult:
                                                 f"tensors (step {step}, {label})")  # fmt: skip
             want = step_decay(step, lr, decay, every)
             if not math.isclose(value, want, rel_tol=1e-9, abs_tol=1e-15):
-                hint = next((h for h, wrong in STEP_DECAY_MISTAKES
-                             if math.isclose(value, wrong(step, lr, decay, every), rel_tol=1e-9)),
-                            None)  # fmt: skip
+                hint = _step_decay_hint(fn, lr, decay, every, steps)
                 text = f"at step {step} ({label}) the rate is {_num(value)}, expected {_num(want)}"
                 return _report(exercise, False, text + (f". Hint: {hint}" if hint else ""))
     n = sum(len(steps) for _, steps in STEP_DECAY_CASES)
@@ -115,6 +140,10 @@ CLIP_MISTAKES: tuple[tuple[str, Callable], ...] = (
     ("the global norm is the square root of the sum of the squares: without the root, the "
      "sum of squares is the norm squared, and the factor comes out too small",
      lambda grads, c: [g * min(1.0, c / (_global_norm(grads) ** 2).item()) for g in grads]),
+    ("scale every gradient by one factor, min(1, max_norm / norm): cutting each entry to "
+     "[-max_norm, max_norm] (clamp, or torch's clip_grad_value_) clips values, not the norm, "
+     "and turns the direction of the step",
+     lambda grads, c: [g.clamp(-c, c) for g in grads]),
 )  # fmt: skip
 
 _IN_PLACE_HINT = (
@@ -210,16 +239,36 @@ def _make_update_optimizer(kind: str, params) -> torch.optim.Optimizer:
     return torch.optim.Adam(params, lr=0.01)
 
 
+# Before this step (1-based) the model is handed over with its .grad already filled, by the
+# backward of a loss on another batch, as an earlier backward (a validation, a step not
+# taken) leaves it: an update that clears the gradient only after optimizer.step() then
+# steps on that leftover too. (Not before step 1, so that an update that never clears
+# the gradient is seen at step 2, where it adds step 1's.)
+_UPDATE_STALE_GRAD_AT = 2
+
+
+def _stale_gradient(model, objective, seed: int) -> None:
+    """Fill the ``.grad`` of ``model``'s weights with the gradient of a loss on a seeded
+    batch that no step uses (added to what they hold)."""
+    stray = torch.randn(3, 7, 99, generator=_seeded(seed + 200))
+    loss, _ = objective(model(stray[:, :4], 3, stray[:, 4:]), stray[:, 4:])
+    loss.backward()
+
+
 def _weights_after_updates(update: Callable | None, kind: str, grad_clip, seed: int):
     """The weights after each of three steps, the update done by ``update(model, loss,
-    optimizer, grad_clip)``, or by :func:`scrnn_lite.train.train_step` when None."""
+    optimizer, grad_clip)``, or by :func:`scrnn_lite.train.train_step` when None. Before
+    step ``_UPDATE_STALE_GRAD_AT`` the weights' ``.grad`` is filled with the gradient
+    of another loss (:func:`_stale_gradient`), which the update must clear."""
     from ..train import train_step
 
     model, batches = _tiny_training_problem(seed)
     objective = _mse_objective(model.mapping.loss_columns)
     optimizer = _make_update_optimizer(kind, model.parameters())
     after = []
-    for batch in batches:
+    for n, batch in enumerate(batches, start=1):
+        if n == _UPDATE_STALE_GRAD_AT:
+            _stale_gradient(model, objective, seed)
         observed, future = batch[:, :4], batch[:, 4:]
         if update is None:
             train_step(model, observed, future, objective, optimizer, grad_clip)
@@ -234,6 +283,22 @@ def _update_no_zero_grad(model, loss, optimizer, grad_clip):
     loss.backward()
     if grad_clip is not None:
         torch.nn.utils.clip_grad_norm_(model.parameters(), grad_clip)
+    optimizer.step()
+
+
+def _update_zero_grad_last(model, loss, optimizer, grad_clip):
+    loss.backward()
+    if grad_clip is not None:
+        torch.nn.utils.clip_grad_norm_(model.parameters(), grad_clip)
+    optimizer.step()
+    optimizer.zero_grad()
+
+
+def _update_clip_values(model, loss, optimizer, grad_clip):
+    optimizer.zero_grad()
+    loss.backward()
+    if grad_clip is not None:
+        torch.nn.utils.clip_grad_value_(model.parameters(), grad_clip)
     optimizer.step()
 
 
@@ -255,6 +320,13 @@ def _update_clip_each(model, loss, optimizer, grad_clip):
 UPDATE_MISTAKES: tuple[tuple[str, Callable], ...] = (
     ("gradients add up over backward() calls: call optimizer.zero_grad() before "
      "loss.backward() at every step", _update_no_zero_grad),
+    ("clear the gradients before loss.backward(), not after optimizer.step(): the model may "
+     "come with a gradient in .grad already (an earlier backward leaves one; here the check "
+     "left one before step 2), and backward adds to it, so zero_grad() goes first",
+     _update_zero_grad_last),
+    ("clip the norm: clip_grad_norm_(model.parameters(), grad_clip) scales all the gradients "
+     "by one factor and keeps the direction; clip_grad_value_ cuts each entry to "
+     "[-grad_clip, grad_clip] and turns it", _update_clip_values),
     ("clip the gradients between loss.backward() and optimizer.step(): "
      "torch.nn.utils.clip_grad_norm_(model.parameters(), grad_clip)", _update_no_clip),
     ("clip all parameters together, in one clip_grad_norm_(model.parameters(), grad_clip): "
@@ -316,7 +388,9 @@ def check_update(fn: Callable) -> CheckResult:
 
     Three steps of a tiny SC-RNN are taken with ``fn`` and with
     :func:`scrnn_lite.train.train_step` from the same weights on the same batches; the
-    weights after each step must agree (to 1e-6).
+    weights after each step must agree (to 1e-6). Before step 2 the weights' ``.grad`` is
+    filled with the gradient of another loss, so that an update that does not clear the
+    gradient before ``backward`` (``zero_grad`` after ``step``, or never) fails.
     """
     exercise = "update"
     for seed, (kind, grad_clip, label, _) in enumerate(UPDATE_CASES):

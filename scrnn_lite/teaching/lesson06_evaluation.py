@@ -70,7 +70,9 @@ def _protocol_window(seed: int) -> tuple[np.ndarray, np.ndarray]:
 
 def _euler_mistake(predicted, future, *, keep_from="truth", span=100, root=True, norm="l2",
                    euler=True):  # fmt: skip
-    """The Euler error computed with one usual mistake (the arguments say which)."""
+    """The Euler error computed with one usual mistake (the arguments say which). ``root``
+    False keeps the root's Euler triple (values 3-5); "all33" converts all 33 triples
+    (values 0-2 too) and zeroes nothing; "raw" puts the raw values 0-5 back."""
     from data_tools.protocol import KEEP_STD, to_euler
 
     n = len(predicted)
@@ -78,9 +80,14 @@ def _euler_mistake(predicted, future, *, keep_from="truth", span=100, root=True,
     pred, truth = convert(predicted), convert(future)
     if not euler:
         pred[..., :6], truth[..., :6] = 0.0, 0.0
-    if not root:  # the root's Euler triple (values 3-5) kept
+    if root is False:  # the root's Euler triple (values 3-5) kept
         pred[..., 3:6] = _root_euler(predicted)
         truth[..., 3:6] = _root_euler(future)
+    elif root == "all33":  # expmap_to_euler on all 33 triples, nothing zeroed
+        pred, truth = _all_triples_euler(predicted), _all_triples_euler(future)
+    elif root == "raw":  # values 0-5 put back as they came
+        pred[..., :6] = np.asarray(predicted)[..., :6]
+        truth[..., :6] = np.asarray(future)[..., :6]
     source = pred if keep_from == "prediction" else truth[:span]
     keep = source.std(0) > KEEP_STD if keep_from != "none" else np.ones(99, dtype=bool)  # [99]
     diff = (pred - truth[:n]) * keep
@@ -90,7 +97,18 @@ def _euler_mistake(predicted, future, *, keep_from="truth", span=100, root=True,
         return np.abs(diff).mean(-1)
     if norm == "rms":
         return np.sqrt((diff**2).sum(-1) / keep.sum())
+    if norm == "squared":
+        return (diff**2).sum(-1)
     return np.sqrt((diff**2).sum(-1))
+
+
+def _all_triples_euler(frames: np.ndarray) -> np.ndarray:
+    """Every frame's 33 triples (the root's displacement, values 0-2, as if a rotation)
+    to Euler angles, nothing zeroed: [F, 99]."""
+    from data_tools.rotations import expmap_to_euler
+
+    f = np.asarray(frames, dtype=np.float64)
+    return expmap_to_euler(f.reshape(*f.shape[:-1], 33, 3)).reshape(f.shape)
 
 
 def _root_euler(frames: np.ndarray) -> np.ndarray:
@@ -136,23 +154,62 @@ def check_euler_error(fn: Callable) -> CheckResult:
         ("the kept values are those whose std over all 100 ground-truth frames exceeds 1e-4, "
          "not only over the predicted ones",
          lambda p, f: _euler_mistake(p, f, span=len(p))),
-        ("values 0-5 (the root's displacement and rotation) are set to zero in both: they "
-         "never count", lambda p, f: _euler_mistake(p, f, root=False)),
+        *((_ROOT_HINT, lambda p, f, r=r: _euler_mistake(p, f, root=r))
+          for r in (False, "all33", "raw")),
         (f"{norm_hint}, not a mean of absolute values",
          lambda p, f: _euler_mistake(p, f, norm="mean_abs")),
         (f"{norm_hint}, not a mean of absolute values",
          lambda p, f: _euler_mistake(p, f, norm="mean_abs_99")),
         (f"{norm_hint}, not the root of their mean", lambda p, f: _euler_mistake(p, f, norm="rms")),
+        ("the error of a frame is the Euclidean norm over the kept values: take the square "
+         "root of their sum of squares (without it, this is the norm squared)",
+         lambda p, f: _euler_mistake(p, f, norm="squared")),
         ("compare Euler angles, not the exponential maps: convert both frames first "
          "(data_tools.protocol.to_euler or rotations.expmap_to_euler)",
          lambda p, f: _euler_mistake(p, f, euler=False)),
     ]  # fmt: skip
+    wrong_axis = _euler_axis_problem(fn, cases)
+    if wrong_axis is not None:
+        return _report("euler_error", False, wrong_axis)
     return run_numpy_check("euler_error", fn, cases, euler_error, mistakes=mistakes,
                            rtol=1e-9, atol=1e-12)  # fmt: skip
 
 
+_ROOT_HINT = (
+    "values 0-5 (the root's displacement and rotation) are set to zero in both after the "
+    "conversion: they never count. protocol.to_euler does it; expmap_to_euler on all 33 "
+    "triples, or values 0-5 put back, counts the root"
+)
+
+
+def _euler_axis_problem(fn: Callable, cases: Sequence[Case]) -> str | None:
+    """The failure of an answer reduced over the wrong axis (one number per value, [99],
+    or one for the window), with the hint it needs; None for any other answer."""
+    from .answers import _call, numpy_problem
+
+    for case in cases:
+        got, failure = _call(fn, case)
+        if failure is not None or not isinstance(got, np.ndarray | np.floating):
+            return None
+        shape = np.shape(got)
+        if shape == (len(case.args[0]),):
+            continue
+        problem = numpy_problem(got, euler_error(*case.args))
+        if shape == (99,):
+            hint = ("one error per predicted frame: sum the squares over the 99 values of "
+                    "each frame (axis=-1, the last), not over the frames (axis=0)")  # fmt: skip
+        elif shape == ():
+            hint = ("one error per predicted frame: the norm over the values of each frame "
+                    "(axis=-1), not one number for the whole window")  # fmt: skip
+        else:
+            return None
+        return f"{problem} ({case.label}). Hint: {hint}"
+    return None
+
+
 def _mpjpe_mistake(predicted, truth, *, reduce="mean", root_at_origin=True):
     from data_tools.kinematics import forward_kinematics
+    from data_tools.skeleton import joint_layout
 
     d = forward_kinematics(predicted, root_at_origin=root_at_origin) - forward_kinematics(
         truth, root_at_origin=root_at_origin
@@ -166,6 +223,9 @@ def _mpjpe_mistake(predicted, truth, *, reduce="mean", root_at_origin=True):
         "rms": np.sqrt(sq.mean(-1)),
         "sum": np.sqrt(sq).sum(-1),
         "mean_abs": np.abs(d).mean((-2, -1)),
+        "cm": np.sqrt(sq).mean(-1) / 10,
+        "m": np.sqrt(sq).mean(-1) / 1000,
+        "joints17": np.sqrt(sq[:, list(joint_layout("paper17").joints_32)]).mean(-1),
     }[reduce]
 
 
@@ -199,6 +259,12 @@ def check_mpjpe_error(fn: Callable) -> CheckResult:
          lambda p, t: _mpjpe_mistake(p, t, reduce="sum")),
         ("a joint's error is its Euclidean distance, not the mean of |dx|, |dy|, |dz|",
          lambda p, t: _mpjpe_mistake(p, t, reduce="mean_abs")),
+        *((f"MPJPE is in mm, the unit forward_kinematics gives: no conversion (this is the "
+           f"value in {unit})", lambda p, t, u=unit: _mpjpe_mistake(p, t, reduce=u))
+          for unit in ("cm", "m")),
+        ("the mean over all 32 joints that forward_kinematics places, not over the 17 the "
+         "model predicts: the protocol's MPJPE averages the 32",
+         lambda p, t: _mpjpe_mistake(p, t, reduce="joints17")),
         ("the protocol pins the root: hips at the origin, no root rotation (values 0-5 "
          "ignored; forward_kinematics does that by default, root_at_origin=True)",
          lambda p, t: _mpjpe_mistake(p, t, root_at_origin=False)),
@@ -251,6 +317,9 @@ def check_horizon_scores(fn: Callable) -> CheckResult:
          lambda e, h: _scores_mistake(e, h, frame="running")),
         ("frames are counted from 0: h ms is frame h / 40 - 1 (80 ms is frame 1, 400 ms "
          "frame 9)", lambda e, h: _scores_mistake(e, h, offset=0)),
+        ("future frame 0 is already 40 ms ahead: h ms is frame h / 40 - 1 (80 ms is frame 1, "
+         "400 ms frame 9); h // 40 - 2 reads the frame 40 ms before",
+         lambda e, h: _scores_mistake(e, h, offset=2)),
         ("the average row is the plain mean over the actions, each action counting once; "
          "pooling the windows weighs an action by its number of windows",
          lambda e, h: _scores_mistake(e, h, pooled=True)),
@@ -340,6 +409,39 @@ def _model_summary(name: str, run) -> str:
         f"steps{kept} on {e['data']}, trained on {_OBJECTIVES.get(objective, objective)} "
         f"from {_STARTS.get(cfg.model.residual_start, cfg.model.residual_start)}"
     )
+
+
+def _spatial_gru_in_words(runs: dict) -> str:
+    """The reading of the spatial GRU (config ``spatial_weights``) of each SC-RNN among
+    ``runs`` (name -> loaded run), and what notebook 03 (section 8) found it does to the
+    history in the co-attention map, in words (a clause per reading, without a final
+    full stop: a bullet of notebook 06); "" without an SC-RNN with co-attention."""
+    by_reading: dict[str, list[str]] = {}
+    for name, run in runs.items():
+        model = run.run_config.model
+        if model.model == "scrnn" and model.ablation == "none":
+            by_reading.setdefault(model.spatial_weights, []).append(f"`{name}`")
+    parts = []
+    for reading, names in by_reading.items():
+        who = " and ".join(names)
+        if reading == "flatten":
+            parts.append(
+                f"{who} runs the spatial GRU under the kit's default `flatten` reading (config "
+                "`spatial_weights`), under which the history in the co-attention map reaches "
+                "the prediction (notebook 03, section 8); under the literal `left3x3` it could "
+                "not, since only the last column of the spatial GRU's state is read"
+            )
+        else:
+            literal = " literal" if reading == "left3x3" else ""
+            parts.append(
+                f"{who} runs the spatial GRU under the{literal} `{reading}` reading (config "
+                "`spatial_weights`), under which, as notebook 03 (section 8) showed, the "
+                "history in the co-attention map cannot reach the prediction: the columns "
+                "never mix and only the last column of the spatial GRU's state is read, so "
+                "the skeleton attention that section 8 below draws acts on its prediction only "
+                "through the SA-GRU ($h_a$), not through the co-attention map"
+            )
+    return "; ".join(parts)
 
 
 def _against_paper(result, horizons: Sequence[int]) -> str:

@@ -231,8 +231,8 @@ def show_error_curves(
     average row of the tables. ``trained_ms`` draws a dashed line at the horizon the
     models were trained to reach: to its right they roll out further than in training.
     Printed: one line per model, its values at the result's horizons (3 decimals in rad,
-    1 in mm). It is what :func:`error_curve_explorer` shows for each choice. Returns the
-    Figure.
+    1 in mm); the y axis names the metric with its unit. It is what
+    :func:`error_curve_explorer` shows for each choice. Returns the Figure.
     """
     if not results:
         raise DataError("results: no model to show")
@@ -253,6 +253,7 @@ def show_error_curves(
         ax.text(trained_ms, 0.02, " trained up to here", transform=ax.get_xaxis_transform(),
                 fontsize=7, color="0.4")  # fmt: skip
     label, digits = _METRIC_UNITS.get(metric, (metric, 3))
+    ax.set_ylabel(label)  # with its unit
     print(f"{where}, {label} at " + ", ".join(map(str, first.horizons_ms)) + " ms:")
     width = max(len(n) for n in chosen)
     for name, r in chosen.items():
