@@ -396,7 +396,7 @@ def test_error_curves_average_over_actions_one_line_per_model():
     assert ax.lines[0].get_markevery() == [1, 3]  # 80 ms and 160 ms
     assert [t.get_text() for t in ax.get_legend().get_texts()] == ["zero-velocity", "scrnn"]
     assert list(ax.get_xticks()) == [80, 160]
-    assert ax.get_ylabel() == "Euler-angle error"
+    assert ax.get_ylabel() == "Euler-angle error (rad)"
     marked = viz.plot_error_curves({"m": a}, horizons_ms=(120,))
     assert marked.lines[0].get_markevery() == [2]
 

@@ -153,7 +153,7 @@ def training_runs_explorer(runs: Mapping[str, Sequence[Mapping]], *, description
     return _interactive(render, {"selected": slider})
 
 
-_METRIC_LABELS = {"euler": "Euler-angle error", "mpjpe_mm": "MPJPE (mm)"}
+_METRIC_LABELS = {"euler": "Euler-angle error (rad)", "mpjpe_mm": "MPJPE (mm)"}
 
 
 def plot_error_curves(results: Mapping, ax=None, horizons_ms=None):
