@@ -415,7 +415,7 @@ class DataCheck:
             state = "present" if not missing else "missing " + " ".join(f"S{s}" for s in missing)
             words.append(f"{role} {names}: {state}")
         lines = ["protocol subjects: " + "; ".join(words) + "."]
-        if 5 not in have:
+        if not set(dict(PROTOCOL_ROLES)["test"]) <= have:
             lines.append(
                 "S5, the paper's test subject, is not here: the paper's tables are scored on "
                 "it, so scores on this folder are on another subject (scrnn evaluate --subject "

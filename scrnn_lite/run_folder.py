@@ -110,8 +110,8 @@ class RunLock:
     The lock holds the process id, its start time and the host (:class:`LockOwner`): a
     process id that the system has given to another process since is no holder."""
 
-    def __init__(self, run_dir: Path):
-        self.path = run_dir / LOCK
+    def __init__(self, run_dir: Path, name: str = LOCK):
+        self.path = run_dir / name
         self.held = False
         self._release_at_exit = None
 

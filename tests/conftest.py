@@ -50,6 +50,37 @@ def h36m_root() -> Path:
     return root
 
 
+def printed_text(cell) -> str:
+    """Everything a code cell printed or rendered as text (Markdown as its source)."""
+    parts = []
+    for out in cell.get("outputs", []):
+        if out.output_type == "stream":
+            parts.append(out.text)
+        elif "data" in out:
+            parts.append(out.data.get("text/markdown", out.data.get("text/plain", "")))
+    return "".join(parts)
+
+
+@pytest.fixture(scope="session")
+def run_on_h36m(h36m_root: Path):
+    """``run(path) -> (text, notebook)``: a lesson run on a fresh kernel with
+    ``SCRNN_DATA=H36M_ROOT``; the text is all its code cells printed or rendered."""
+    import nbformat
+
+    from scrnn_lite import notebooks
+    from scrnn_lite.teaching import DATA_ENV
+
+    def run(path: Path):
+        env = notebooks.kernel_environment
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setattr(notebooks, "kernel_environment",
+                       lambda: {**env(), DATA_ENV: str(h36m_root)})  # fmt: skip
+            nb = notebooks.execute(nbformat.read(path, as_version=4), path.parent)
+        return "\n".join(printed_text(c) for c in nb.cells if c.cell_type == "code"), nb
+
+    return run
+
+
 @pytest.fixture(scope="session")
 def expected_dir(h36m_root: Path) -> Path:
     """The reference scores beside the data: ``H36M_ROOT/../../expected``."""

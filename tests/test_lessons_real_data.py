@@ -15,23 +15,12 @@ from data_tools import protocol
 from data_tools.kinematics import forward_kinematics
 from data_tools.skeleton import ALWAYS_ZERO_DIMS, JOINT_NAMES_32
 from scrnn_lite import notebooks
-from scrnn_lite.teaching import DATA_ENV
 
 LESSON = notebooks.default_folder() / "01_data.ipynb"
 SHOWN = 50  # the frame the notebook draws, and where its clip starts
 
 # sentences that hold on the synthetic motion only
 SYNTHETIC_ONLY = ("six zeros", "frame 10", "exactly the 45", "two\norders", "two orders")
-
-
-def _texts(cell) -> str:
-    parts = []
-    for out in cell.get("outputs", []):
-        if out.output_type == "stream":
-            parts.append(out.text)
-        elif "data" in out:
-            parts.append(out.data.get("text/markdown", out.data.get("text/plain", "")))
-    return "".join(parts)
 
 
 def _hand_span(frames) -> np.ndarray:
@@ -41,13 +30,9 @@ def _hand_span(frames) -> np.ndarray:
 
 
 @pytest.fixture(scope="module")
-def real_run(h36m_root):
+def real_run(run_on_h36m):
     """The notebook run on Human3.6M: all printed text."""
-    env = notebooks.kernel_environment
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(notebooks, "kernel_environment", lambda: {**env(), DATA_ENV: str(h36m_root)})
-        nb = notebooks.execute(nbformat.read(LESSON, as_version=4), LESSON.parent)
-    return "\n".join(_texts(c) for c in nb.cells if c.cell_type == "code")
+    return run_on_h36m(LESSON)[0]
 
 
 @pytest.fixture(scope="module")

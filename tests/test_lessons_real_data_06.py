@@ -6,13 +6,11 @@ from __future__ import annotations
 
 import re
 
-import nbformat
 import numpy as np
 import pytest
 
 from data_tools import protocol
 from scrnn_lite import notebooks
-from scrnn_lite.teaching import DATA_ENV
 
 pytestmark = [pytest.mark.real_data, pytest.mark.slow]
 
@@ -24,25 +22,10 @@ SYNTHETIC_ONLY = ("about 22 cm", "about 2 cm", "zero-velocity's 13 mm", "up to 0
                   "stored numbers")  # fmt: skip
 
 
-def _texts(cell) -> str:
-    parts = []
-    for out in cell.get("outputs", []):
-        if out.output_type == "stream":
-            parts.append(out.text)
-        elif "data" in out:
-            parts.append(out.data.get("text/markdown", out.data.get("text/plain", "")))
-    return "".join(parts)
-
-
 @pytest.fixture(scope="module")
-def real_run(h36m_root, tmp_path_factory):
+def real_run(run_on_h36m):
     """The notebook run on Human3.6M: (all printed and rendered text, the notebook)."""
-    env = notebooks.kernel_environment
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(notebooks, "kernel_environment", lambda: {**env(), DATA_ENV: str(h36m_root)})
-        nb = notebooks.execute(nbformat.read(LESSON, as_version=4), LESSON.parent)
-    text = "\n".join(_texts(c) for c in nb.cells if c.cell_type == "code")
-    return text, nb
+    return run_on_h36m(LESSON)
 
 
 @pytest.fixture(scope="module")

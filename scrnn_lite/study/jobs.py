@@ -113,7 +113,7 @@ def run_parallel(study: Study, only, jobs: int) -> dict:
     from tqdm.auto import tqdm
 
     todo = select(study.runs, only)
-    states = {sr.name: study._status_or_error(sr) for sr in todo}
+    states = {sr.name: study.status_or_error(sr) for sr in todo}
     failed: dict[str, str] = {}
     for i, sr in enumerate(todo, 1):
         if states[sr.name] == "finished":

@@ -125,6 +125,7 @@ class Study:
         self.world_size = int(os.environ.get("WORLD_SIZE", "1"))
         self.runs = study_runs(p, self.data, self.world_size)
         self.progress, self.say = progress, say
+        self.unreadable: dict[str, str] = {}  # run -> why its record cannot be read
         self._windows: dict[tuple[int, str], protocol.ProtocolWindows] = {}
 
     @property
@@ -147,7 +148,7 @@ class Study:
 
     # --- one run ---
 
-    def _status_or_error(self, sr: StudyRun) -> str:
+    def status_or_error(self, sr: StudyRun) -> str:
         try:
             return self.status(sr)
         except ConfigError as e:
@@ -287,7 +288,7 @@ class Study:
     def run_one(self, sr: StudyRun, head: str) -> str | None:
         """Train and score one run unless it has finished; returns why it stopped, if it
         did."""
-        state = self._agree(self._status_or_error(sr) if self.rank == 0 else None)
+        state = self._agree(self.status_or_error(sr) if self.rank == 0 else None)
         if state.startswith("error: "):  # this run's record; the study goes on with the others
             self._say(f"{head}: stopped: {state[7:]}")
             return state[7:]
@@ -338,7 +339,7 @@ class Study:
         """The finished runs' results, by name, in study order. A record that cannot be
         read is left out (the report lists it among the runs not run, saying why)."""
         out = {}
-        self.unreadable: dict[str, str] = {}
+        self.unreadable = {}
         for sr in self.runs:
             try:
                 r = read_result(self.out / sr.name)
@@ -352,7 +353,7 @@ class Study:
     def why_stopped(self, name: str) -> str | None:
         """Why a run that has no result stopped, as its ``failed.json`` says (None: it did
         not stop, or it was not started)."""
-        if name in getattr(self, "unreadable", {}):
+        if name in self.unreadable:
             return self.unreadable[name]
         try:
             return str(json.loads((self.out / name / FAILED).read_text())["error"])

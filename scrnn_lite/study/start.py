@@ -86,8 +86,7 @@ class StudyLock(RunLock):
             out.mkdir(parents=True, exist_ok=True)
         except OSError as e:
             raise ConfigError(f"--out {out}: cannot make the study folder ({e.strerror})") from None
-        super().__init__(out)
-        self.path = out / self.NAME
+        super().__init__(out, self.NAME)
 
     def _held_by(self, owner) -> str:
         where = "" if owner.host in (None, socket.gethostname()) else f" on {owner.host}"

@@ -62,10 +62,8 @@ def check_sa_gru_step(fn: Callable) -> CheckResult:
          "it the other way round)", lambda c, x, h, a: _sa_gru(c, x, h, a, swap_z=True)),
         ("h_a enters both gates: W_za h_a in z (Eq. 8) and W_ra h_a in r (Eq. 9)",
          lambda c, x, h, a: _sa_gru(c, x, h, a, context=False)),
-        ("h_a enters the gates only, not the candidate c (Eq. 10)",
-         lambda c, x, h, a: _sa_gru(c, x, h, a, in_cand="W_za")),
-        ("h_a enters the gates only, not the candidate c (Eq. 10)",
-         lambda c, x, h, a: _sa_gru(c, x, h, a, in_cand="W_ra")),
+        *(("h_a enters the gates only, not the candidate c (Eq. 10)",
+           lambda c, x, h, a, w=w: _sa_gru(c, x, h, a, in_cand=w)) for w in ("W_za", "W_ra")),
         ("the update gate z (Eq. 8) uses W_zx, W_zh, W_za, b_z and the reset gate r (Eq. 9) "
          "W_rx, W_rh, W_ra, b_r: yours has the two swapped",
          lambda c, x, h, a: _sa_gru(c, x, h, a, swap_gates=True)),

@@ -156,10 +156,8 @@ def check_euler_error(fn: Callable) -> CheckResult:
          lambda p, f: _euler_mistake(p, f, span=len(p))),
         *((_ROOT_HINT, lambda p, f, r=r: _euler_mistake(p, f, root=r))
           for r in (False, "all33", "raw")),
-        (f"{norm_hint}, not a mean of absolute values",
-         lambda p, f: _euler_mistake(p, f, norm="mean_abs")),
-        (f"{norm_hint}, not a mean of absolute values",
-         lambda p, f: _euler_mistake(p, f, norm="mean_abs_99")),
+        *((f"{norm_hint}, not a mean of absolute values",
+           lambda p, f, n=n: _euler_mistake(p, f, norm=n)) for n in ("mean_abs", "mean_abs_99")),
         (f"{norm_hint}, not the root of their mean", lambda p, f: _euler_mistake(p, f, norm="rms")),
         ("the error of a frame is the Euclidean norm over the kept values: take the square "
          "root of their sum of squares (without it, this is the norm squared)",
