@@ -267,6 +267,14 @@ PRESETS: dict[str, Preset] = {
                 {},
                 {"objective": "norm+wgram", "gram_on": "velocities", "gram_weight": 0.01},
                 "objective = norm+wgram, gram_on = velocities, gram_weight = 0.01",
+            ),
+            # at 0.01 the velocity gram term is 0.05% of the loss; at 10 about half of it
+            (
+                "resgru-velocity-gram-10",
+                "resgru",
+                {},
+                {"objective": "norm+wgram", "gram_on": "velocities", "gram_weight": 10.0},
+                "objective = norm+wgram, gram_on = velocities, gram_weight = 10",
             ),  # fmt: skip
         ),  # fmt: skip
         other_optimizer=PAPER_SGD,
