@@ -9,7 +9,8 @@ not a running mean). MPJPE through forward kinematics is a second metric (mm).
 
 A *predictor* is any callable ``predictor(observed, horizon) -> predicted`` on raw
 99-d frames: ``observed`` [W, 50, 99], ``predicted`` [W, horizon, 99] (numpy). The
-protocol never knows which model it holds.
+protocol never knows which model it holds; one whose ``takes_action`` is true (a model
+trained with the action's one-hot) is called ``predictor(observed, horizon, action=name)``.
 """
 
 from __future__ import annotations
@@ -309,7 +310,12 @@ def score(
         for m in metrics
     }
     for action, aw in windows.actions.items():
-        predicted = np.asarray(predictor(aw.observed, n), dtype=np.float64)
+        # a predictor that reads the action (a model trained with its one-hot) is told it
+        if getattr(predictor, "takes_action", False):
+            predicted = predictor(aw.observed, n, action=action)
+        else:
+            predicted = predictor(aw.observed, n)
+        predicted = np.asarray(predicted, dtype=np.float64)
         if predicted.shape != (len(aw.observed), n, aw.observed.shape[-1]):
             raise DataError(
                 f"predictor returned shape {predicted.shape} for {action}; expected "

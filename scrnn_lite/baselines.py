@@ -34,7 +34,7 @@ from .attention import SkeletonAttention
 from .cells import GRUCell, SAGRUCell, encode_observed
 from .config import ModelConfig
 from .errors import ConfigError
-from .predictor import AttentionRecord, Predictor, drift, next_input
+from .predictor import N_ACTIONS, AttentionRecord, Predictor, drift, next_input, with_label
 
 # --- zero velocity ----------------------------------------------------------------------
 
@@ -50,7 +50,7 @@ class ZeroVelocity(Predictor):
     name = "zero-velocity"
     min_observed = 1
 
-    def forward(self, observed, horizon, teacher=None, return_attention=False):
+    def forward(self, observed, horizon, teacher=None, return_attention=False, action=None):
         observed, horizon, _ = self.prepare_inputs(observed, horizon)
         B, _, D = observed.shape
         out = observed[:, -1:].expand(B, horizon, D).clone()  # [B, horizon, 99]
@@ -68,7 +68,7 @@ class DampedVelocity(Predictor):
 
     name = "damped-velocity"
 
-    def forward(self, observed, horizon, teacher=None, return_attention=False):
+    def forward(self, observed, horizon, teacher=None, return_attention=False, action=None):
         observed, horizon, _ = self.prepare_inputs(observed, horizon)
         a = self.config.damping
         v = observed[:, -1] - observed[:, -2]  # [B, 99], the last observed velocity
@@ -100,24 +100,25 @@ class _Seq2Seq(Predictor):
         """``x~_n = y_n`` (+ ``x~_{n-1}`` under ``residual``); any leading shape [..., d]."""
         return x_prev + y if self.config.residual else y
 
-    def forward_pose(self, F, horizon, teacher=None, return_attention=False):
+    def forward_pose(self, F, horizon, teacher=None, return_attention=False, label=None):
         if teacher is None:
-            return self.roll_out(F, horizon), None
-        _, state = self.core(F[:, :-1], None)  # encoder over x_1 .. x_{T-1}
+            return self.roll_out(F, horizon, label=label), None
+        _, state = self.core(with_label(F[:, :-1], label), None)  # encoder: x_1 .. x_{T-1}
         inputs = torch.cat([F[:, -1:], teacher[:, : horizon - 1]], 1)  # [B, T', d]
-        y, _ = self.core(inputs, state)  # [B, T', d], all steps in one call
+        y, _ = self.core(with_label(inputs, label), state)  # [B, T', d], in one call
         d = drift(self.config, F, horizon)  # [B, T', d] or None
         y = y if d is None else y + d
         return self.mapping.hold_constant(self._predict(y, inputs), F[:, -1:]), None
 
-    def roll_out(self, F, horizon: int, teacher=None) -> torch.Tensor:
-        """The decoder step by step: [B, T, d] -> [B, horizon, d]."""
-        _, state = self.core(F[:, :-1], None)  # encoder over x_1 .. x_{T-1}
+    def roll_out(self, F, horizon: int, teacher=None, label=None) -> torch.Tensor:
+        """The decoder step by step: [B, T, d] -> [B, horizon, d]; a one-hot ``label``
+        [B, 15] goes beside every input frame (``action_one_hot``)."""
+        _, state = self.core(with_label(F[:, :-1], label), None)  # encoder: x_1 .. x_{T-1}
         x_prev = F[:, -1]  # x~_0 = x_T
         d = drift(self.config, F, horizon)  # [B, horizon, d] or None
         outputs = []
         for n in range(horizon):
-            y, state = self.core(x_prev[:, None], state)  # [B, 1, d]
+            y, state = self.core(with_label(x_prev[:, None], label), state)  # [B, 1, d]
             y = y[:, 0] if d is None else y[:, 0] + d[:, n]
             x_n = self.mapping.hold_constant(self._predict(y, x_prev), F[:, -1])
             outputs.append(x_n)
@@ -141,8 +142,9 @@ class ResGRU(_Seq2Seq):
 
     These are ``torch.nn.GRU``'s equations; TensorFlow's ``GRUCell`` of the original
     code applies ``r`` before ``W_hc`` and has one bias per gate, 3H parameters fewer.
-    Their best variant also feeds a one-hot action label (15 dims); the kit's version
-    has none. The encoder runs over ``x_1 .. x_{T-1}`` in one ``nn.GRU`` call.
+    Their best variant also feeds a one-hot action label (15 dims) beside every input
+    frame: ``action_one_hot = true`` (item 11; off by default). The encoder runs over
+    ``x_1 .. x_{T-1}`` in one ``nn.GRU`` call.
     """
 
     name = "resgru"
@@ -150,7 +152,8 @@ class ResGRU(_Seq2Seq):
     def __init__(self, config: ModelConfig, used_dims: np.ndarray | None = None):
         super().__init__(config, used_dims)
         self.H = config.hidden_size
-        self.gru = nn.GRU(self.d, self.H, batch_first=True)  # tied: encoder and decoder
+        A = N_ACTIONS if config.action_one_hot else 0  # [x; a]: a one-hot action (item 11)
+        self.gru = nn.GRU(self.d + A, self.H, batch_first=True)  # tied: encoder and decoder
         self.readout = nn.Linear(self.H, self.d)  # W, b
         if config.residual_start != "default":  # the increment is 0 at step 0
             nn.init.zeros_(self.readout.weight)
@@ -299,7 +302,7 @@ class MHU(Predictor):
         return encode_observed(self.config.encoder, self.cell, self.encoder_cell,
                                self.skeleton_attention, F, self.H)  # fmt: skip
 
-    def forward_pose(self, F, horizon, teacher=None, return_attention=False):
+    def forward_pose(self, F, horizon, teacher=None, return_attention=False, label=None):
         record = AttentionRecord() if return_attention else None
         h = self.encode(F)  # h_0 [B, H]
         x_prev = F[:, -1]  # x~_0 = x_T

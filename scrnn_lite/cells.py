@@ -16,6 +16,7 @@ import torch
 from torch import nn
 
 from .attention import uniform_parameter
+from .predictor import with_label
 
 
 class GRUCell(nn.Module):
@@ -40,8 +41,8 @@ class SAGRUCell(GRUCell):
     """Eq. 8-11, the skeleton-attention GRU: the context ``h_a`` enters both gates
     (and the candidate with ``context_in_candidate``, item 4)."""
 
-    def __init__(self, d: int, H: int, context_in_candidate: bool = False):
-        super().__init__(d, H)
+    def __init__(self, d: int, H: int, context_in_candidate: bool = False, n_labels: int = 0):
+        super().__init__(d + n_labels, H)  # the input x [B, d] and a label [B, n_labels]
         self.W_za = uniform_parameter(H, d, fan_in=d)
         self.W_ra = uniform_parameter(H, d, fan_in=d)
         self.W_ca = uniform_parameter(H, d, fan_in=d) if context_in_candidate else None
@@ -72,24 +73,27 @@ def encode(
     F: torch.Tensor,  # [B, T, d] observed frames
     H: int,
     context: Callable[[torch.Tensor], torch.Tensor | None],  # h -> h_a [B, d]
+    label: torch.Tensor | None = None,  # [B, 15] one-hot action (item 11)
 ) -> torch.Tensor:
     """``h_0`` [B, H]: the cell over ``x_1 .. x_{T-1}`` from ``h = 0`` (item 4); the first
-    decoder input is then ``x~_0 = x_T``. ``context(h)`` gives the cell's ``h_a``."""
+    decoder input is then ``x~_0 = x_T``. ``context(h)`` gives the cell's ``h_a``; a
+    ``label`` goes beside every frame."""
     h = F.new_zeros(F.shape[0], H)
     for t in range(F.shape[1] - 1):
-        h = cell(F[:, t], h, context(h))
+        h = cell(with_label(F[:, t], label), h, context(h))
     return h
 
 
-def encode_observed(how: str, cell, separate_cell, attention, F: torch.Tensor, H: int):
+def encode_observed(how: str, cell, separate_cell, attention, F: torch.Tensor, H: int,
+                    label: torch.Tensor | None = None):  # fmt: skip
     """``h_0`` [B, H] under ``encoder = how`` (item 4): "tied_context", the decoder's cell
     with the skeleton-attention context (``attention(h, F)`` -> ``(alpha^e, h_a)``);
     "tied_no_context", the same cell with ``h_a = 0``; "separate", a cell of its own."""
     if how == "separate":
-        return encode(separate_cell, F, H, lambda h: None)
+        return encode(separate_cell, F, H, lambda h: None, label)
     if how == "tied_no_context":
-        return encode(cell, F, H, lambda h: F.new_zeros(F.shape[0], F.shape[2]))
-    return encode(cell, F, H, lambda h: attention(h, F)[1])
+        return encode(cell, F, H, lambda h: F.new_zeros(F.shape[0], F.shape[2]), label)
+    return encode(cell, F, H, lambda h: attention(h, F)[1], label)
 
 
 # --------------------------------------------------------------------- Eq. 17-20

@@ -28,7 +28,7 @@ import torch
 from data_tools.normalization import NormStats
 
 from . import __version__
-from .config import RunConfig
+from .config import RunConfig, with_defaults
 from .errors import ConfigError
 from .outputs import atomic_output
 
@@ -180,7 +180,7 @@ def config_differences(a: dict, b: dict, prefix: str = "") -> list[str]:
 def check_same_config(ckpt: dict, run_config: RunConfig, ignore: tuple[str, ...] = ()) -> None:
     """Refuse to continue a run under a different config (names every differing key)."""
     diffs = [
-        d for d in config_differences(ckpt["config"], run_config.to_dict())
+        d for d in config_differences(with_defaults(ckpt["config"]), run_config.to_dict())
         if not any(d.startswith(i) for i in ignore)
     ]  # fmt: skip
     if diffs:

@@ -223,6 +223,9 @@ class ModelConfig(_Serializable):
     input_noise_std: float = 0.0  # ERD / LSTM-3LR noisy-input training (max std)
     # damped velocity, and residual_start "damped": x_n = x_{n-1} + damping^n (x_T - x_{T-1})
     damping: float = 0.5
+    # --- item 11: the window's action as a 15-d one-hot beside every input frame (Martinez
+    # et al.'s best model); the model is then called with action= (scrnn and resgru only)
+    action_one_hot: bool = False
 
     _ranges: ClassVar[dict[str, Range]] = {
         "n_observed": Range(2), "hidden_size": Range(1), "skel_attn_dim": Range(1),
@@ -241,6 +244,11 @@ class ModelConfig(_Serializable):
                 f"residual_start {self.residual_start!r} starts a residual model at zero or "
                 "damped velocity: it needs residual = true and model scrnn or resgru (got "
                 f"residual = {self.residual}, model {self.model!r})"
+            )
+        if self.action_one_hot and self.model not in ("scrnn", "resgru"):
+            raise ConfigError(
+                f"action_one_hot = true feeds the action label to the recurrent cell; it is "
+                f"built for model scrnn and resgru, not {self.model!r}"
             )
         if self.model == "scrnn" and self.joint_set == "all_varying":
             raise ConfigError("joint_set 'all_varying' has no joints; SC-RNN needs a joint set")
@@ -396,6 +404,16 @@ class RunConfig(_Serializable):
             ModelConfig.from_dict(d.get("model", {}), f"{where} [model]"),
             TrainConfig.from_dict(d.get("train", {}), f"{where} [train]"),
         )
+
+
+def with_defaults(d: dict[str, Any]) -> dict[str, Any]:
+    """A run's config dict with every key it lacks at its default: a key added to the
+    configs after the run was written defaults to what the run did. A dict that is not
+    a run's config comes back as it is, for the caller's own message."""
+    try:
+        return RunConfig.from_dict(d).to_dict()
+    except (ConfigError, TypeError, AttributeError):
+        return d
 
 
 def as_run_config(run, where: str = "run") -> RunConfig:

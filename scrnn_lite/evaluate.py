@@ -30,6 +30,7 @@ from . import threads
 from .checkpoint import load_checkpoint, load_model_state
 from .config import ModelConfig, RunConfig
 from .errors import ConfigError
+from .predictor import action_indices
 from .registry import build_model
 
 HORIZON_SETS = {
@@ -111,17 +112,28 @@ class ModelPredictor:
         p = next(self.model.parameters(), None)
         return p.dtype if p is not None else torch.float32
 
-    @torch.inference_mode()
-    def __call__(self, observed: np.ndarray, horizon: int) -> np.ndarray:
-        return self.predict(observed, horizon)[0]
+    @property
+    def takes_action(self) -> bool:
+        """Whether the model reads the windows' action (``action_one_hot``): the protocol
+        then calls it with ``action=`` the action's name."""
+        return bool(getattr(getattr(self.model, "config", None), "action_one_hot", False))
 
     @torch.inference_mode()
-    def predict(self, observed: np.ndarray, horizon: int, return_attention: bool = False):
+    def __call__(self, observed: np.ndarray, horizon: int, action=None) -> np.ndarray:
+        return self.predict(observed, horizon, action=action)[0]
+
+    @torch.inference_mode()
+    def predict(self, observed: np.ndarray, horizon: int, return_attention: bool = False,
+                action=None):  # fmt: skip
         """Predictions (raw, float64 numpy) and, if asked, the attention records per batch.
 
         ``observed`` [W, T_obs, 99] may be longer than the model's ``n_observed``: the
-        model sees the last ``n_observed`` frames."""
+        model sees the last ``n_observed`` frames. ``action``: the windows' action (one
+        name, or one per window), for a model built with ``action_one_hot``."""
         observed = raw_frames(observed)
+        labels = None
+        if self.takes_action:
+            labels = action_indices(action, len(observed))
         # a model trained on T observed frames reads the last T of the protocol's 50
         T = getattr(getattr(self.model, "config", None), "n_observed", None)
         if T is not None and observed.shape[1] > T:
@@ -137,11 +149,12 @@ class ModelPredictor:
                     dtype=self._dtype(),
                     device=self.device,
                 )
+                a = None if labels is None else labels[i : i + self.batch_size]
                 if return_attention:
-                    y, rec = self.model(x, horizon, return_attention=True)
+                    y, rec = self.model(x, horizon, return_attention=True, action=a)
                     records.append(rec)
                 else:
-                    y = self.model(x, horizon)
+                    y = self.model(x, horizon, action=a)
                 outs.append(self.stats.unnormalize(y.double().cpu().numpy()))
         finally:
             self.model.train(was_training)

@@ -7,6 +7,10 @@ dims of its joint set (``mapping.select``, reading notes item 1) and the other d
 filled on the way out (``mapping.expand``). A model implements only
 :meth:`Predictor.forward_pose`, the model in its own dims.
 
+``action`` (models built with ``action_one_hot``, item 11): the action of each window, a
+name of ``data_tools.h36m.ACTIONS`` for all of them, one name per window, or their indices
+[B]; the model sees it as a 15-d one-hot beside every input frame.
+
 ``teacher`` [B, horizon, 99] (training only): under ``decoder_feed = "ground_truth"`` the
 ground-truth future frames replace the fed-back predictions, ``x~_{n-1} := x^_{n-1}`` for
 ``n >= 2``; under ``"prediction"`` it is ignored.
@@ -21,6 +25,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from data_tools.h36m import ACTIONS
 from data_tools.skeleton import FRAME_DIM
 
 from .config import ModelConfig
@@ -75,6 +80,7 @@ class Predictor(nn.Module):
         horizon: int,
         teacher: torch.Tensor | None = None,  # [B, horizon, 99] ground-truth future
         return_attention: bool = False,
+        action=None,  # the windows' actions, for a model built with action_one_hot
     ):
         """Normalised frames [B, T, 99] -> predictions [B, horizon, 99].
 
@@ -82,16 +88,24 @@ class Predictor(nn.Module):
         the models that do not attend).
         """
         observed, horizon, teacher = self.prepare_inputs(observed, horizon, teacher)
+        label = self.label_of(action, observed)  # [B, 15] or None
         F = self.mapping.select(observed)  # [B, T, d]: row j is the paper's F(:, j)
         feed_truth = teacher is not None and self.config.decoder_feed == "ground_truth"
         teacher_pose = self.mapping.select(teacher) if feed_truth else None  # [B, horizon, d]
-        poses, record = self.forward_pose(F, horizon, teacher_pose, return_attention)
+        poses, record = self.forward_pose(F, horizon, teacher_pose, return_attention, label)
         out = self.mapping.expand(poses, observed)  # [B, horizon, 99]
         return (out, record) if return_attention else out
 
-    def forward_pose(self, F, horizon, teacher=None, return_attention=False):
-        """The model in its own dims: [B, T, d] -> ([B, horizon, d], record or None)."""
+    def forward_pose(self, F, horizon, teacher=None, return_attention=False, label=None):
+        """The model in its own dims: [B, T, d] -> ([B, horizon, d], record or None);
+        ``label`` [B, 15] the one-hot actions under ``action_one_hot`` (None otherwise)."""
         raise NotImplementedError
+
+    def label_of(self, action, observed: torch.Tensor) -> torch.Tensor | None:
+        """The one-hot action labels [B, 15] the model reads (None: it reads none)."""
+        if not self.config.action_one_hot:
+            return None
+        return one_hot_labels(action, observed.shape[0]).to(observed)
 
     def prepare_inputs(self, observed, horizon, teacher=None):
         """The inputs as the model computes with them: arrays (numpy, lists) become
@@ -149,6 +163,53 @@ class Predictor(nn.Module):
                 f"teacher has {teacher.shape[1]} frames; horizon {horizon} needs at least "
                 f"{horizon - 1}"
             )
+
+
+N_ACTIONS = len(ACTIONS)  # the width of the one-hot label (item 11)
+
+
+def action_indices(action, batch: int) -> torch.Tensor:
+    """``action`` as indices into ``ACTIONS`` [batch]: one name for every window, one name
+    per window, or indices."""
+    if action is None:
+        raise ConfigError(
+            "this model was built with action_one_hot = true: give action=, the action of "
+            "the windows (a name of data_tools.h36m.ACTIONS, one per window, or indices)"
+        )
+    if isinstance(action, str):
+        action = [action] * batch
+    if isinstance(action, torch.Tensor):
+        action = action.detach().cpu().numpy()
+    if isinstance(action, np.ndarray) and action.dtype.kind in "iu":
+        idx = torch.as_tensor(action.reshape(-1), dtype=torch.long)
+    else:
+        names = list(action)
+        unknown = sorted({a for a in names if a not in ACTIONS}, key=str)
+        if unknown:
+            raise ConfigError(f"action {unknown}: not an action of Human3.6M; one of {ACTIONS}")
+        idx = torch.as_tensor([ACTIONS.index(a) for a in names], dtype=torch.long)
+    if idx.numel() != batch:
+        raise ConfigError(f"action: {idx.numel()} labels for {batch} windows")
+    if idx.numel() and (int(idx.min()) < 0 or int(idx.max()) >= N_ACTIONS):
+        raise ConfigError(
+            f"action indices must be 0..{N_ACTIONS - 1} (into ACTIONS), got {idx.tolist()}"
+        )
+    return idx
+
+
+def one_hot_labels(action, batch: int) -> torch.Tensor:
+    """The one-hot labels [batch, 15] of ``action`` (:func:`action_indices`)."""
+    return torch.nn.functional.one_hot(action_indices(action, batch), N_ACTIONS).double()
+
+
+def with_label(x: torch.Tensor, label: torch.Tensor | None) -> torch.Tensor:
+    """``[x; a]``: the input frames [B, (L,) d] and the one-hot label [B, 15] beside each
+    (item 11); ``x`` itself without a label."""
+    if label is None:
+        return x
+    if x.dim() == 3:
+        label = label[:, None].expand(-1, x.shape[1], -1)
+    return torch.cat([x, label], -1)
 
 
 def drift(config: ModelConfig, F: torch.Tensor, horizon: int) -> torch.Tensor | None:

@@ -50,7 +50,7 @@ from .cells import (
 )
 from .config import ModelConfig
 from .errors import ConfigError
-from .predictor import AttentionRecord, Predictor, drift, next_input
+from .predictor import N_ACTIONS, AttentionRecord, Predictor, drift, next_input, with_label
 
 
 class PoseReadout(nn.Module):
@@ -95,8 +95,11 @@ class SCRNN(Predictor):
             if use_alpha_skel
             else UniformSkeletonAttention(c.skel_context_norm)
         )
-        self.cell = SAGRUCell(d, H, c.skel_context_in_candidate) if skel_ctx else GRUCell(d, H)
-        self.encoder_cell = GRUCell(d, H) if c.encoder == "separate" else None
+        A = N_ACTIONS if c.action_one_hot else 0  # a one-hot action beside x (item 11)
+        self.cell = (
+            SAGRUCell(d, H, c.skel_context_in_candidate, A) if skel_ctx else GRUCell(d + A, H)
+        )
+        self.encoder_cell = GRUCell(d + A, H) if c.encoder == "separate" else None
         # 3: the pose read-out (none under "literal"; a second one for Eq. 21 under "split")
         self.readout = nn.Identity() if c.hidden_reading == "literal" else PoseReadout(H, d)
         self.readout_out = PoseReadout(H, d) if c.hidden_reading == "readout_split" else None
@@ -127,28 +130,29 @@ class SCRNN(Predictor):
 
     # --- the encoder (item 4) --------------------------------------------------------
 
-    def encode(self, F: torch.Tensor) -> torch.Tensor:
+    def encode(self, F: torch.Tensor, label: torch.Tensor | None = None) -> torch.Tensor:
         """``h_0`` [B, H] from the observed frames ``F`` [B, T, d] (item 4)."""
         return encode_observed(self.config.encoder, self.cell, self.encoder_cell,
-                               self.skeleton_attention, F, self.H)  # fmt: skip
+                               self.skeleton_attention, F, self.H, label)  # fmt: skip
 
     # --- the decoder -----------------------------------------------------------------
 
-    def forward_pose(self, F, horizon, teacher=None, return_attention=False):
+    def forward_pose(self, F, horizon, teacher=None, return_attention=False, label=None):
         """The model in its own dims: ``F`` [B, T, d] -> [B, horizon, d] (and the record).
-        ``teacher`` [B, horizon, d]: frames fed back instead of the predictions."""
+        ``teacher`` [B, horizon, d]: frames fed back instead of the predictions; ``label``
+        [B, 15]: the one-hot action beside every input (``action_one_hot``)."""
         B, T, d = F.shape
         if T != self.T:
             raise ConfigError(f"the model was built for n_observed = {self.T} frames, got {T}")
         record = AttentionRecord() if return_attention else None
         F_joints = F.reshape(B, T, self.K, 3).permute(0, 2, 3, 1)  # [B, K, 3, T]  M_k(:, 1:T)
-        h = self.encode(F)  # h_0
+        h = self.encode(F, label)  # h_0
         x = F[:, -1]  # x~_0 = x_T
         Q_S = F.new_zeros(B, 3, T + 1)  # the last walk state (q0_policy = "carry")
         poses = []
         for n in range(horizon):
             alpha_e, h_a = self.skeleton_attention(h, F)  # [B, T], [B, d]        (5)-(7)
-            h = self.cell(x, h, h_a)  # [B, H]                                    (8)-(11)
+            h = self.cell(with_label(x, label), h, h_a)  # [B, H]                 (8)-(11)
             p = self.readout(h)  # [B, d]  p_n = F^{(n)}(:, T+1) = m^joint        item 2
             M = torch.cat([F_joints, p.reshape(B, self.K, 3, 1)], -1)  # [B, K, 3, T+1]  (12)
             alpha_kl = self.joint_attention(M)  # [B, K, K]                       (13)-(14)

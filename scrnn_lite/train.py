@@ -66,31 +66,38 @@ class TrainingData:
 
     sequences: list[np.ndarray]  # each [N_i, 99], float32, normalised
     names: list[str]
+    actions: list[str] = field(default_factory=list)  # each recording's action
 
     @classmethod
     def from_dataset(cls, dataset, subjects, actions, stats: NormStats, length: int):
-        seqs, names = [], []
+        seqs, names, acts = [], [], []
         for rid, frames in dataset.iter_recordings(subjects, actions):
             if len(frames) >= length:
                 seqs.append(stats.normalize(frames).astype(np.float32))
                 names.append(str(rid))
+                acts.append(rid.action)
         if not seqs:
             raise DataError(
                 f"{dataset.root}: no training recording of subjects {list(subjects)} has "
                 f"{length} frames at 25 Hz"
             )
-        return cls(seqs, names)
+        return cls(seqs, names, acts)
 
     def sample(self, rng: np.random.Generator, batch: int, length: int) -> np.ndarray:
         """``batch`` windows of ``length`` frames: a recording uniformly, then a start
         uniformly (Martinez et al.'s sampler). [B, length, 99]."""
+        return self.sample_labelled(rng, batch, length)[0]
+
+    def sample_labelled(self, rng: np.random.Generator, batch: int, length: int):
+        """:meth:`sample` (the same draws) and each window's action: ``(windows [B, length,
+        99], actions [B] names)``."""
         idx = rng.integers(0, len(self.sequences), size=batch)
         out = np.empty((batch, length, self.sequences[0].shape[1]), dtype=np.float32)
         for b, i in enumerate(idx):
             seq = self.sequences[i]
             s = rng.integers(0, len(seq) - length + 1)
             out[b] = seq[s : s + length]
-        return out
+        return out, [self.actions[i] for i in idx] if self.actions else None
 
 
 # --- distributed ---------------------------------------------------------------------
@@ -188,15 +195,18 @@ class NonFiniteLoss(Exception):
 
 
 def train_step(model, observed, future, objective, optimizer, grad_clip=None, teacher=None,
-               is_finite: Callable[[float], bool] = math.isfinite) -> dict:  # fmt: skip
+               is_finite: Callable[[float], bool] = math.isfinite,
+               action=None) -> dict:  # fmt: skip
     """One optimisation step on one batch: predict, score, backpropagate, clip, update.
 
     ``observed`` [B, T, 99] and ``future`` [B, T', 99] normalised; ``objective(pred,
     future)`` -> ``(loss, terms)`` (:func:`make_objective`); ``teacher`` the frames fed
-    back under ``decoder_feed = "ground_truth"`` (default: ``future``). Returns the loss
-    terms (floats), the gradient norm before clipping among them.
+    back under ``decoder_feed = "ground_truth"`` (default: ``future``); ``action`` the
+    windows' actions, for a model built with ``action_one_hot``. Returns the loss terms
+    (floats), the gradient norm before clipping among them.
     """
-    prediction = model(observed, future.shape[1], future if teacher is None else teacher)
+    teacher = future if teacher is None else teacher
+    prediction = model(observed, future.shape[1], teacher, action=action)
     loss, terms = objective(prediction, future)
     if not is_finite(loss.item()):
         raise NonFiniteLoss(loss.item())
@@ -545,15 +555,16 @@ class Trainer:
     def train_step(self) -> dict:
         cfg = self.cfg
         threads.tick()
-        batch = torch.as_tensor(
-            self.data.sample(self.np_rng, cfg.batch_size, self.length), device=self.device
-        )
+        windows, actions = self.data.sample_labelled(self.np_rng, cfg.batch_size, self.length)
+        batch = torch.as_tensor(windows, device=self.device)
+        labels = actions if self.run_cfg.model.action_one_hot else None
         for g in self.optimizer.param_groups:
             g["lr"] = learning_rate(self.step, cfg)
         observed, future, teacher = self.split(batch)
         try:
             terms = train_step(self.net, observed, future, self.objective, self.optimizer,
-                               cfg.grad_clip, teacher, is_finite=self.dist.all_finite)  # fmt: skip
+                               cfg.grad_clip, teacher, is_finite=self.dist.all_finite,
+                               action=labels)  # fmt: skip
         except NonFiniteLoss as e:
             raise self._stopped(f"the loss became {e.args[0]} at step {self.step + 1}") from None
         self.step += 1

@@ -63,6 +63,14 @@ def stack_cell(cell, U_eh: torch.Tensor | None) -> StackedCell:
     )
 
 
+def input_terms(sc: StackedCell, label: torch.Tensor | None, d: int):
+    """The input matrix and bias of the frames: ``W_x [x; a] + b_x = W_x[:, :d] x +
+    (b_x + W_x[:, d:] a)``, the label's term a bias [B, 3H] per sequence (item 11)."""
+    if label is None:
+        return sc.W_x, sc.b_x
+    return sc.W_x[:, :d], sc.b_x + label @ sc.W_x[:, d:].T
+
+
 class Stacked(NamedTuple):
     """Every stacked weight of one forward pass."""
 
@@ -171,7 +179,7 @@ class FastSCRNN(SCRNN):
 
     # --- encoder -------------------------------------------------------------------
 
-    def _encode(self, F, keys, W: Stacked) -> torch.Tensor:
+    def _encode(self, F, keys, W: Stacked, label=None) -> torch.Tensor:
         how = self.config.encoder
         sc = W.encoder if how == "separate" else W.cell
         in_candidate = how != "separate" and self.config.skel_context_in_candidate
@@ -180,7 +188,9 @@ class FastSCRNN(SCRNN):
         h = F.new_zeros(F.shape[0], self.H)
         # hoisted out of the loop; unbind: one view per step, whose backward stacks the
         # gradients once instead of filling a zero tensor per step
-        gx_all = nnf.linear(F[:, :-1], sc.W_x, sc.b_x).unbind(1)
+        W_x, b_x = input_terms(sc, label, self.d)
+        gx_all = (nnf.linear(F[:, :-1], W_x, b_x) if label is None
+                  else nnf.linear(F[:, :-1], W_x) + b_x[:, None]).unbind(1)  # fmt: skip
         ga_fixed = None
         if with_context and not attend:  # "w/o skeleton attention": h_a is the plain mean
             ga_fixed = nnf.linear(uniform_context(F, self.config.skel_context_norm), sc.W_a)
@@ -197,7 +207,7 @@ class FastSCRNN(SCRNN):
 
     # --- decoder -------------------------------------------------------------------
 
-    def forward_pose(self, F, horizon, teacher=None, return_attention=False):
+    def forward_pose(self, F, horizon, teacher=None, return_attention=False, label=None):
         B, T, d = F.shape
         if T != self.T:
             raise ConfigError(f"the model was built for n_observed = {self.T} frames, got {T}")
@@ -207,7 +217,8 @@ class FastSCRNN(SCRNN):
         record = AttentionRecord() if return_attention else None
         sa = self.skeleton_attention
         keys = nnf.linear(F, sa.U_ef) + sa.b_e if self.attends else None  # [B, T, a_e]
-        h = self._encode(F, keys, W)
+        h = self._encode(F, keys, W, label)
+        W_x, b_x = input_terms(sc, label, d)  # the label's terms: a bias per sequence
 
         # Terms that do not change while decoding, computed once per sequence.
         F_joints = F.reshape(B, T, K, 3).permute(0, 2, 3, 1)  # [B, K, 3, T]  M_k(:, 1:T)
@@ -244,7 +255,7 @@ class FastSCRNN(SCRNN):
                 alpha_skel, h_a = self._attention(gq[:, 2 * H :], keys, F)
             # 2. SA-GRU (Eq. 8-11)
             ga = nnf.linear(h_a, sc.W_a) if self.skel_context and self.attends else ga_fixed
-            gx = nnf.linear(x_prev, sc.W_x, sc.b_x)
+            gx = nnf.linear(x_prev, W_x, b_x) if label is None else nnf.linear(x_prev, W_x) + b_x
             h = gru_step(H, c.skel_context_in_candidate, gx, h, gq[:, : 2 * H], ga, W_ch)
             # 3. pose read-out, 4. feature map (Eq. 12)
             p = self._readout(self.readout, h)  # [B, d]  = F^{(n)}(:, T+1) = m^joint

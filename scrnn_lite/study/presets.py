@@ -268,6 +268,21 @@ PRESETS: dict[str, Preset] = {
                 {"objective": "norm+wgram", "gram_on": "velocities", "gram_weight": 0.01},
                 "objective = norm+wgram, gram_on = velocities, gram_weight = 0.01",
             ),
+            # the action's one-hot beside every input (item 11), at the shipped readings
+            (
+                "scrnn-damped-joint-scale-left3x3-one-hot",
+                "scrnn-damped-joint-scale-left3x3",
+                {"action_one_hot": True},
+                {},
+                "action_one_hot = true",
+            ),
+            (
+                "resgru-damped-start-one-hot",
+                "resgru-damped-start",
+                {"action_one_hot": True},
+                {},
+                "action_one_hot = true",
+            ),
             # at 0.01 the velocity gram term is 0.05% of the loss; at 10 about half of it
             (
                 "resgru-velocity-gram-10",

@@ -47,7 +47,7 @@ from typing import Any
 from data_tools import protocol
 
 from ..checkpoint import config_differences
-from ..config import RunConfig, TrainConfig
+from ..config import RunConfig, TrainConfig, with_defaults
 from ..errors import ConfigError
 from .presets import CORE, UNTRAINED, Preset
 
@@ -295,7 +295,7 @@ def check_finished(sr: StudyRun, result: dict, path: Path, world_size: int = 1) 
     """A finished run is skipped only if it was trained with this run's config."""
     diffs = [
         d
-        for d in config_differences(result["config"], sr.run.to_dict())
+        for d in config_differences(with_defaults(result["config"]), sr.run.to_dict())
         if not d.startswith(IGNORED_ON_SKIP)
     ]
     b = result["budget"]
