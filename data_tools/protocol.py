@@ -282,6 +282,15 @@ class ProtocolResult:
             json.dump(self.to_json(), f, indent=1)
 
 
+def predict(predictor: Predictor, observed: np.ndarray, horizon: int, action: str):
+    """``predictor(observed, horizon)``, with ``action=`` the windows' action for a
+    predictor that reads it (``takes_action``: a model trained with the action's one-hot,
+    or one model per action)."""
+    if getattr(predictor, "takes_action", False):
+        return predictor(observed, horizon, action=action)
+    return predictor(observed, horizon)
+
+
 def score(
     predictor: Predictor,
     windows: ProtocolWindows,
@@ -310,12 +319,7 @@ def score(
         for m in metrics
     }
     for action, aw in windows.actions.items():
-        # a predictor that reads the action (a model trained with its one-hot) is told it
-        if getattr(predictor, "takes_action", False):
-            predicted = predictor(aw.observed, n, action=action)
-        else:
-            predicted = predictor(aw.observed, n)
-        predicted = np.asarray(predicted, dtype=np.float64)
+        predicted = np.asarray(predict(predictor, aw.observed, n, action), dtype=np.float64)
         if predicted.shape != (len(aw.observed), n, aw.observed.shape[-1]):
             raise DataError(
                 f"predictor returned shape {predicted.shape} for {action}; expected "

@@ -219,19 +219,22 @@ def build_run_config(args):
 def cmd_train(args) -> int:
     from .checkpoint import LAST, load_checkpoint
     from .config import RunConfig
-    from .outputs import check_output_folder
+    from .outputs import check_folder_not_input, check_output_folder
+    from .per_action import is_per_action, read_per_action, train_per_action
     from .train import train
 
     if args.resume:
         run_dir = Path(args.resume)
+        per_action = is_per_action(run_dir)
         ckpt = load_checkpoint(run_dir / LAST) if (run_dir / LAST).is_file() else None
-        if ckpt is None:
+        if ckpt is None and not per_action:
             raise ConfigError(f"--resume {run_dir}: no {LAST} to resume from")
         for flag, given in (("--model", args.model), ("--config", args.config),
                             ("--out", args.out), ("--overwrite", args.overwrite)):  # fmt: skip
             if given:
                 raise ConfigError(f"{flag} with --resume: the run folder {run_dir} holds its own")
-        run = RunConfig.from_dict(ckpt["config"], where=str(run_dir / LAST))
+        run = (read_per_action(run_dir)[0] if per_action
+               else RunConfig.from_dict(ckpt["config"], where=str(run_dir / LAST)))  # fmt: skip
         run = resumed_config(run, flag_settings(args), str(run_dir))
     else:
         run = build_run_config(args)
@@ -239,12 +242,10 @@ def cmd_train(args) -> int:
     check_output_folder(run_dir, "--resume" if args.resume else "--out")
     if not args.resume:
         from .inputs import data_inputs
-        from .outputs import check_folder_not_input
 
         check_folder_not_input(run_dir, "--out", data_inputs(str(run.train.data)))
-    result = train(
-        run, run_dir, resume=bool(args.resume), progress=not args.quiet, overwrite=args.overwrite
-    )
+    how = train_per_action if run.train.training_actions == "per_action" else train
+    result = how(run, run_dir, bool(args.resume), not args.quiet, overwrite=args.overwrite)
     if result.rank == 0:  # under torchrun, one line for the run
         best = "-" if result.best_val_error is None else f"{result.best_val_error:.4f}"
         print(f"run folder: {result.run_dir} (step {result.step}, best validation {best})")
@@ -264,6 +265,7 @@ def _predictor(spec: str, device: str):
     """``zero-velocity``, ``damped-velocity`` or a run folder / checkpoint -> (predictor,
     name, loaded run or None)."""
     from .evaluate import UNTRAINED, load_run
+    from .per_action import is_per_action, load_per_action
     from .train import resolve_device
 
     where = resolve_device(device)  # --device cuda without CUDA is an error for every model
@@ -275,6 +277,9 @@ def _predictor(spec: str, device: str):
 
         run = load_pretrained(spec, device=where)
         return run.predictor(where), run.name, run
+    if is_per_action(spec):
+        predictor = load_per_action(spec, device=where)
+        return predictor, predictor.name, None
     run = load_run(spec, device=where)
     return run.predictor(where), run.name, run
 
@@ -326,12 +331,12 @@ def cmd_evaluate(args) -> int:
     for flag, value in (("--model", args.model), ("--data", args.data)):
         if not value:
             raise ConfigError(f"{flag} is required (or --list-pretrained)")
-
     files = _output_files(args, ("--json", "--csv", "--markdown"))
     hz = horizons(args.horizons)
     dataset = open_dataset(args.data)
     predictor, name, _ = _predictor(args.model, args.device)
-    results = evaluate(predictor, dataset, args.subject, args.windows, hz, args.actions, name=name)
+    actions = args.actions or getattr(predictor, "actions", None)  # a per-action run: its own
+    results = evaluate(predictor, dataset, args.subject, args.windows, hz, actions, name=name)
     euler, mpjpe = results["euler"], results["mpjpe_mm"]
     print(paper_comparison(euler) if args.compare == "paper" else euler.to_markdown())
     print()
@@ -391,6 +396,8 @@ def _window_indices(args, aw, most: int | None = None) -> list[int]:
 def cmd_predict(args) -> int:
     import numpy as np
 
+    from data_tools import protocol
+
     from .outputs import atomic_output
 
     out = _output_files(args, ("--out",))["--out"]
@@ -398,7 +405,7 @@ def cmd_predict(args) -> int:
     aw = _windows_for(args)
     idx = _window_indices(args, aw)
     predictor, name, _ = _predictor(args.model, args.device)
-    pred = predictor(aw.observed[idx], args.horizon)
+    pred = protocol.predict(predictor, aw.observed[idx], args.horizon, args.action)
     with atomic_output(out, "--out") as tmp, open(tmp, "wb") as f:
         # a file object: numpy would add ".npz" to a name that lacks it
         np.savez_compressed(
@@ -420,6 +427,8 @@ def cmd_animate(args) -> int:
     import matplotlib
 
     matplotlib.use("Agg")
+    from data_tools import protocol
+
     from .outputs import atomic_output
     from .viz import animate_prediction, animation_format
 
@@ -431,7 +440,8 @@ def cmd_animate(args) -> int:
     predictions = {}
     for spec in args.model:
         predictor, name, _ = _predictor(spec, args.device)
-        predictions[name] = predictor(aw.observed[k : k + 1], args.horizon)[0]
+        predictions[name] = protocol.predict(predictor, aw.observed[k : k + 1], args.horizon,
+                                             args.action)[0]  # fmt: skip
     with atomic_output(out, "--out", suffix=out.suffix) as tmp:  # the writer reads it
         animate_prediction(
             aw.observed[k], aw.future[k, : args.horizon], predictions, path=tmp, fmt=fmt

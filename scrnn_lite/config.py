@@ -325,6 +325,9 @@ class TrainConfig(_Serializable):
     training_subjects: tuple[int, ...] = (1, 6, 7, 8, 9)
     validation_subject: int | None = 11
     actions: tuple[str, ...] | None = None  # None = all actions present
+    # item 11: one model for all the actions, or one per action, each trained on its
+    # action's recordings alone, in DIR/<action>/, for iterations steps each
+    training_actions: Literal["all", "per_action"] = "all"
     n_future: int = 10  # T' (10 short term, 25 long term); T is the model's n_observed
     # --- objective (item 10)
     objective: Objective | None = None  # None: the model's own ("mse+wgram" for SC-RNN)

@@ -362,6 +362,8 @@ class Trainer:
         overwrite: bool = False,
     ):
         run = as_run_config(run)
+        if run.train.training_actions == "per_action":  # a folder of runs, one per action
+            raise ConfigError("training_actions 'per_action': use per_action.train_per_action")
         self.run_cfg, self.cfg = run, run.train
         self.run_dir = check_output_folder(run_dir, "run folder")
         if dataset is None or isinstance(dataset, str | os.PathLike):  # a folder we read
