@@ -276,6 +276,24 @@ def _shut_down(km) -> None:
 WIDGET_STATE = "application/vnd.jupyter.widget-state+json"
 
 
+def merged_streams(nb):
+    """Each cell's consecutive prints to one stream stored as one output (nb changed in
+    place, returned): how a kernel splits them depends on when it flushes, so on the
+    machine's load, and a notebook whose text did not change is stored as before."""
+    for cell in nb.cells:
+        merged = []
+        for out in cell.get("outputs", []):
+            prev = merged[-1] if merged else {}
+            same = prev.get("output_type") == "stream" and prev.get("name") == out.get("name")
+            if out.get("output_type") == "stream" and same:
+                prev["text"] = "".join(prev["text"]) + "".join(out["text"])
+            else:
+                merged.append(out)
+        if "outputs" in cell:
+            cell["outputs"] = merged
+    return nb
+
+
 def stable_widget_ids(nb):
     """Name the stored widgets 0, 1, 2, ... in the order they were made (nb changed in
     place, returned). A kernel gives widgets random ids; renamed, a notebook whose
@@ -364,7 +382,7 @@ def regenerate(paths: Iterable[str | os.PathLike], *, progress: bool = True) -> 
         except CellExecutionError as e:
             raise _cell_failed(path, e) from None
         seconds.append(time.perf_counter() - start)
-        write_text(path, notebook_text(stable_widget_ids(nb)))
+        write_text(path, notebook_text(stable_widget_ids(merged_streams(nb))))
         if progress:
             print(f"{path}: {len(nb.cells)} cells, run in {seconds[-1]:.1f} s", file=sys.stderr)
     return seconds
