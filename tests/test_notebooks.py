@@ -282,6 +282,21 @@ def test_stable_widget_ids_rename_the_state_and_the_views_alike():
     )
 
 
+def test_consecutive_prints_to_one_stream_are_stored_as_one_output():
+    nb = tiny_notebook("x")
+    out = nbformat.v4.new_output
+    nb.cells[0].outputs = [
+        out("stream", name="stdout", text="a "), out("stream", name="stdout", text="b\n"),
+        out("stream", name="stderr", text="warn\n"), out("stream", name="stdout", text="c\n"),
+        out("display_data", data={"text/plain": "1"}), out("stream", name="stdout", text="d\n"),
+    ]  # fmt: skip
+    notebooks.merged_streams(nb)
+    got = [(o.output_type, o.get("name"), o.get("text")) for o in nb.cells[0].outputs]
+    assert got == [("stream", "stdout", "a b\n"), ("stream", "stderr", "warn\n"),
+                   ("stream", "stdout", "c\n"), ("display_data", None, None),
+                   ("stream", "stdout", "d\n")]  # fmt: skip
+
+
 @pytest.mark.slow
 def test_regenerate_leaves_a_failing_notebook_as_it_was(tmp_path, capsys):
     path = tmp_path / "01_broken.ipynb"
