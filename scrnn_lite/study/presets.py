@@ -283,6 +283,21 @@ PRESETS: dict[str, Preset] = {
                 {},
                 "action_one_hot = true",
             ),
+            # the geodesic objective at the shipped readings
+            (
+                "scrnn-damped-joint-scale-left3x3-geodesic",
+                "scrnn-damped-joint-scale-left3x3",
+                {},
+                {"objective": "geodesic"},
+                "objective = geodesic",
+            ),
+            (
+                "resgru-damped-start-geodesic",
+                "resgru-damped-start",
+                {},
+                {"objective": "geodesic"},
+                "objective = geodesic",
+            ),
             # at 0.01 the velocity gram term is 0.05% of the loss; at 10 about half of it
             (
                 "resgru-velocity-gram-10",
