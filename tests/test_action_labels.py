@@ -265,3 +265,25 @@ def test_a_config_written_before_a_key_existed_compares_as_its_default():
     with pytest.raises(ConfigError, match="action_one_hot"):
         check_same_config({"config": old}, RunConfig(run.model.replace(action_one_hot=True),
                                                      run.train))  # fmt: skip
+
+
+def test_scrnn_predict_tells_a_labelled_model_the_action(dataset, tmp_path):
+    from scrnn_lite.cli import main
+    from scrnn_lite.evaluate import load_run
+
+    run = RunConfig(
+        model_config("resgru", hidden_size=8, action_one_hot=True),
+        TrainConfig(data="synthetic", batch_size=4, iterations=2, validate_every=2,
+                    checkpoint_every=2, validation_subject=None),
+    )  # fmt: skip
+    train(run, tmp_path / "run", progress=False, dataset=dataset)
+    out = tmp_path / "p.npz"
+    assert main(["predict", "--model", str(tmp_path / "run"), "--data", "synthetic",
+                 "--subject", "11", "--action", "eating", "--horizon", "5",
+                 "--out", str(out)]) == 0  # fmt: skip
+    saved = np.load(out)
+    predictor = load_run(tmp_path / "run").predictor()
+    want = predictor(saved["observed"], 5, action="eating")
+    np.testing.assert_allclose(saved["prediction"], want, atol=0, rtol=0)
+    other = predictor(saved["observed"], 5, action="walking")
+    assert np.abs(other - want).max() > 0  # the label counts
