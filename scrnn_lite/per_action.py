@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from data_tools import protocol
 from data_tools.dataset import as_dataset, open_dataset
 
 from .config import RunConfig, as_run_config
@@ -56,6 +57,23 @@ def training_actions_of(run: RunConfig, dataset) -> list[str]:
     if not found:
         raise ConfigError(f"{dataset.root}: the training subjects have no actions")
     return found
+
+
+def check_validation(run: RunConfig, dataset, actions: list[str]) -> None:
+    """Each action's model is selected on that action's validation windows: an action the
+    validation subject cannot score is refused before any model trains."""
+    subject = run.train.validation_subject
+    if subject is None:
+        return
+    windows = protocol.load_windows(dataset, subject, actions, run.train.validation_windows)
+    missing = {a: windows.unscored.get(a, "not found") for a in actions if a not in windows.actions}
+    if missing:
+        why = "; ".join(f"{a}: {w}" for a, w in missing.items())
+        raise ConfigError(
+            f"one model per action is selected on its action's windows, and validation "
+            f"subject {subject} cannot score {sorted(missing)} ({why}); leave them out "
+            "(--actions) or train without validation (--validation-subject -1)"
+        )
 
 
 def read_per_action(run_dir: str | os.PathLike) -> tuple[RunConfig, list[str]]:
@@ -95,6 +113,7 @@ def train_per_action(
     seed = run.train.synthetic_seed
     data = as_dataset(dataset if dataset is not None else open_dataset(run.train.data, seed), seed)
     actions = read_per_action(run_dir)[1] if resume else training_actions_of(run, data)
+    check_validation(run, data, actions)
     run_dir.mkdir(parents=True, exist_ok=True)
     write_text(record, json.dumps({"config": run.to_dict(), "actions": actions}, indent=1))
     results = []

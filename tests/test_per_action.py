@@ -137,3 +137,15 @@ def test_the_command_line_trains_and_evaluates_one_model_per_action(tmp_path, ca
     rows = [line.split(" | ")[0].lstrip("| ") for line in table.splitlines()
             if "(one per action)" in line]  # fmt: skip
     assert rows[:2] == ["walking", "eating"]  # only the actions it has models for
+
+
+def test_an_action_the_validation_subject_cannot_score_is_refused_before_training(tmp_path):
+    """Synthetic S11 without its second walking sub-sequence: walking cannot be scored."""
+    from data_tools.dataset import MemoryDataset
+
+    full = open_dataset("synthetic")
+    recordings = {k: v for k, v in full.recordings.items() if k != (11, "walking", 2)}
+    data = MemoryDataset(recordings)
+    with pytest.raises(ConfigError, match=r"cannot score \['walking'\].*--actions"):
+        train_per_action(_run(), tmp_path / "run", progress=False, dataset=data)
+    assert not (tmp_path / "run").exists()  # nothing trained, nothing written
