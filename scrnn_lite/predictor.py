@@ -180,6 +180,8 @@ def action_indices(action, batch: int) -> torch.Tensor:
         action = [action] * batch
     if isinstance(action, torch.Tensor):
         action = action.detach().cpu().numpy()
+    if isinstance(action, list | tuple) and all(isinstance(a, int | np.integer) for a in action):
+        action = np.asarray(action, dtype=np.int64)
     if isinstance(action, np.ndarray) and action.dtype.kind in "iu":
         idx = torch.as_tensor(action.reshape(-1), dtype=torch.long)
     else:

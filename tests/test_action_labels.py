@@ -58,6 +58,7 @@ def test_one_name_several_names_and_indices_give_the_same_labels():
     assert action_indices(["posing", "eating"], 2).tolist() == [7, 1]
     assert action_indices(np.array([7, 1]), 2).tolist() == [7, 1]
     assert action_indices(torch.tensor([7, 1]), 2).tolist() == [7, 1]
+    assert action_indices([7, 1], 2).tolist() == [7, 1]
     labels = one_hot_labels(["walkingtogether", "walking"], 2)
     assert labels.shape == (2, N_ACTIONS) == (2, 15)
     assert labels[0, 14] == 1 and labels[1, 0] == 1 and labels.sum() == 2
