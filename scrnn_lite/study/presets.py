@@ -298,7 +298,7 @@ PRESETS: dict[str, Preset] = {
                 {"objective": "geodesic"},
                 "objective = geodesic",
             ),
-            # at 0.01 the velocity gram term is 0.05% of the loss; at 10 about half of it
+            # at 0.01 the velocity gram term is 0.05% of the loss; at 10 it outweighs the norm
             (
                 "resgru-velocity-gram-10",
                 "resgru",
