@@ -89,8 +89,7 @@ class TrainingData:
         return self.sample_labelled(rng, batch, length)[0]
 
     def sample_labelled(self, rng: np.random.Generator, batch: int, length: int):
-        """:meth:`sample` (the same draws) and each window's action: ``(windows [B, length,
-        99], actions [B] names)``."""
+        """:meth:`sample` (the same draws) and each window's action: (windows, names)."""
         idx = rng.integers(0, len(self.sequences), size=batch)
         out = np.empty((batch, length, self.sequences[0].shape[1]), dtype=np.float32)
         for b, i in enumerate(idx):
@@ -774,6 +773,7 @@ class Trainer:
 
     def close(self) -> None:
         self.lock.release()
+        self.net = self.model  # DDP's reducer goes before the process group it works in
         self.dist.close()
 
 
