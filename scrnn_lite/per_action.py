@@ -26,6 +26,7 @@ import numpy as np
 from data_tools import protocol
 from data_tools.dataset import as_dataset, open_dataset
 
+from .checkpoint import LAST
 from .config import RunConfig, as_run_config
 from .errors import ConfigError
 from .evaluate import ModelPredictor, load_run
@@ -121,7 +122,7 @@ def train_per_action(
         if progress:
             print(f"[{i}/{len(actions)}] {action}")
         folder = run_dir / action
-        started = (folder / "last.pt").is_file()
+        started = (folder / LAST).is_file()
         results.append(train(sub, folder, resume=resume and started, progress=progress,
                              dataset=data, overwrite=overwrite))  # fmt: skip
     best = [r.best_val_error for r in results]
