@@ -81,10 +81,13 @@ def test_the_data_and_models_are_described_as_the_shipped_human36m_ones(real_run
         cfg = load_pretrained(name).run_config
         assert f"(`{name}`): hidden size {cfg.model.hidden_size}, " in line
         assert f"{cfg.train.iterations:,} Adam steps" in line
-        assert f"the checkpoint of step {entry(name)['step']:,}" in line
+        kept = entry(name)["step"]
+        said = f"(kept: the checkpoint of step {kept:,})"
+        assert (said in line) == (kept != cfg.train.iterations), (name, line)
         assert entry(name)["data"] in line
     assert "hidden size 256" in line and "3,000 Adam steps" in line
-    assert "trained on the metric's un-squared norm from a damped-velocity start" in line
+    said = "trained on the geodesic angle of each joint's rotation from a damped-velocity start"
+    assert said in line
     assert "synthetic" not in line
 
 

@@ -388,6 +388,7 @@ def _below(a: dict, b: dict, horizons: Sequence[int]) -> list[int]:
 _STARTS = {"default": "torch's default start", "zero": "a zero-velocity start",
            "damped": "a damped-velocity start"}  # fmt: skip
 _OBJECTIVES = {"mse": "the MSE", "norm": "the metric's un-squared norm",
+               "geodesic": "the geodesic angle of each joint's rotation",
                "mse+wgram": "the MSE + weighted gram loss"}  # fmt: skip
 
 
