@@ -86,8 +86,8 @@ def test_the_data_and_models_are_described_as_the_shipped_human36m_ones(real_run
         assert (said in line) == (kept != cfg.train.iterations), (name, line)
         assert entry(name)["data"] in line
     assert "hidden size 256" in line and "3,000 Adam steps" in line
-    said = "trained on the geodesic angle of each joint's rotation from a damped-velocity start"
-    assert said in line
+    objective = "the geodesic angle of each joint's rotation from a damped-velocity start"
+    assert f"trained on {objective}" in line
     assert "synthetic" not in line
 
 
