@@ -37,7 +37,7 @@ import torch
 from . import __version__, threads
 from .config import model_config
 from .errors import ConfigError
-from .fast import native
+from .fast import native, native_train
 from .outputs import check_output_path, write_text
 from .registry import build_model
 
@@ -309,6 +309,7 @@ def environment(device) -> dict:
         "device": str(device),
         "threads": torch.get_num_threads(),
         "native_walk": native.status(),  # the C walk used when predicting (scrnn_lite.fast.native)
+        "native_training_walk": native_train.status(),  # and when training (.native_train)
     }
     if device.type == "cuda":
         env["gpu"] = torch.cuda.get_device_name(device)

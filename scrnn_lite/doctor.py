@@ -318,14 +318,18 @@ def check_compiler() -> Check:
 
     status = native.status()
     if status.startswith("on"):
-        return Check("compiler", "ok", f"fast walk {status}", required=False)
+        from scrnn_lite.fast import native_train
+
+        training = native_train.status()
+        return Check("compiler", "ok", f"fast walk {status}; in training {training}",
+                     required=False)  # fmt: skip
     if not native.enabled():
         fix = "Unset SCRNN_NATIVE to use it (optional)."
     else:
         fix = (
-            "Optional: the kit works without it, only prediction on the CPU is slower. To "
-            "use it, install a C compiler (Debian/Ubuntu: `sudo apt install gcc`; Fedora: "
-            "`sudo dnf install gcc`; macOS: `xcode-select --install`) or set CC to one."
+            "Optional: the kit works without it, only training and prediction on the CPU are "
+            "slower. To use it, install a C compiler (Debian/Ubuntu: `sudo apt install gcc`; "
+            "Fedora: `sudo dnf install gcc`; macOS: `xcode-select --install`) or set CC to one."
         )
     summary = f"fast walk {status}; everything runs in PyTorch instead"
     return Check("compiler", "warn", summary, fix, required=False)

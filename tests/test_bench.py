@@ -43,6 +43,7 @@ def test_bench_report_has_the_promised_figures(tiny_configs, tmp_path):
     env = report["environment"]
     assert env["device"] == "cpu" and env["threads"] >= 1 and env["torch"]
     assert env["native_walk"].startswith(("on:", "off:"))
+    assert env["native_training_walk"].startswith(("on:", "off:"))
     assert any("SC-RNN / Res-GRU" in line for line in lines)
 
 

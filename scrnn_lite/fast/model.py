@@ -16,7 +16,13 @@ What is done differently, and why:
   hand-written backward (:class:`~scrnn_lite.fast.walk.FlatWalk`), in C for a few
   sequences at prediction (:mod:`scrnn_lite.fast.native`);
 - under a column-wise reading only the last column of the spatial GRU is computed: the
-  others never reach the output (reading notes, item 8).
+  others never reach the output (reading notes, item 8);
+- ``tanh`` is computed as ``2 sigmoid(2u) - 1`` where it is dear: in the skeleton
+  attention (``[B, T, a_e]`` at every step) and in the walk (330 steps a training step at
+  T' = 10). PyTorch's CPU ``tanh`` costs about five times its ``sigmoid`` (measured on
+  AVX-512, torch 2.13: 430 against 64 us on ``[32, 50, 51]``). The factor 2 is folded into
+  weights stacked once per pass, and in the attention the ``- 1`` goes too: the softmax
+  does not change when a constant is added to every score.
 """
 
 from __future__ import annotations
@@ -42,18 +48,18 @@ class StackedCell(NamedTuple):
 
     W_x: torch.Tensor  # [3H, d]  [W_zx; W_rx; W_cx]
     b_x: torch.Tensor  # [3H]  [b_z; b_r; b_c]
-    W_state: torch.Tensor  # [2H (+ a_e), H]  [W_zh; W_rh (; U_eh)]: gates and query at once
+    W_state: torch.Tensor  # [2H (+ a_e), H]  [W_zh; W_rh (; 2 U_eh)]: gates and query at once
     W_ch: torch.Tensor  # [H, H]
     W_a: torch.Tensor | None  # [2H | 3H, d]  [W_za; W_ra (; W_ca)], None without context
 
 
 def stack_cell(cell, U_eh: torch.Tensor | None) -> StackedCell:
     """:class:`StackedCell` of a reference cell; ``U_eh`` joins the state matrix when the
-    cell's steps attend."""
+    cell's steps attend, doubled (the query of :meth:`FastSCRNN._attention` is ``2 U_eh h``)."""
     W_a = None
     if isinstance(cell, SAGRUCell):
         W_a = torch.cat([cell.W_za, cell.W_ra, *([cell.W_ca] if cell.W_ca is not None else [])])
-    state = [cell.W_zh, cell.W_rh, *([U_eh] if U_eh is not None else [])]
+    state = [cell.W_zh, cell.W_rh, *([2 * U_eh] if U_eh is not None else [])]
     return StackedCell(
         W_x=torch.cat([cell.W_zx, cell.W_rx, cell.W_cx]),
         b_x=torch.cat([cell.b_z, cell.b_r, cell.b_c]),
@@ -77,6 +83,7 @@ class Stacked(NamedTuple):
     cell: StackedCell  # the decoder's (and the tied encoder's) SA-GRU
     encoder: StackedCell | None  # the "separate" encoder's GRU
     spatial: spatial.StackedSpatial
+    w_e2: torch.Tensor | None  # [a_e]  2 w_e (Eq. 5), None without skeleton attention
 
 
 def gru_step(H: int, in_candidate: bool, gx, h, gh, ga, W_ch) -> torch.Tensor:
@@ -135,13 +142,17 @@ class FastSCRNN(SCRNN):
             encoder=stack_cell(self.encoder_cell, None) if self.encoder_cell is not None else None,
             spatial=spatial.stack_spatial(self.spatial_gru, c.spatial_weights, self.T + 1,
                                           c.joint_context_in_candidate),
+            w_e2=2 * self.skeleton_attention.w_e if self.attends else None,
         )  # fmt: skip
 
     # --- pieces of one step --------------------------------------------------------
 
-    def _attention(self, query, keys, F):
-        """``alpha^e`` [B, T] and ``h_a`` [B, d] (Eq. 5-7) from ``U_eh h`` and the keys."""
-        beta = torch.tanh(query[:, None, :] + keys) @ self.skeleton_attention.w_e  # [B, T]
+    def _attention(self, query2, keys2, F, w_e2):
+        """``alpha^e`` [B, T] and ``h_a`` [B, d] (Eq. 5-7) from the doubled query ``2 U_eh h``
+        [B, a_e], keys ``2 (U_ef F + b_e)`` [B, T, a_e] and ``2 w_e``. With ``tanh u = 2
+        sigmoid(2u) - 1``, Eq. 5's score is ``beta = w_e^T tanh u = 2 w_e^T sigmoid(2u) -
+        sum(w_e)``; the softmax drops the constant, so it is not computed."""
+        beta = torch.sigmoid(query2[:, None, :] + keys2) @ w_e2  # [B, T]  beta + sum(w_e)
         tau = self.config.tau_skel
         alpha = torch.softmax(beta if tau == 1 else beta / tau, dim=-1)
         h_a = (alpha[:, None, :] @ F)[:, 0]  # [B, d]
@@ -179,7 +190,7 @@ class FastSCRNN(SCRNN):
 
     # --- encoder -------------------------------------------------------------------
 
-    def _encode(self, F, keys, W: Stacked, label=None) -> torch.Tensor:
+    def _encode(self, F, keys2, W: Stacked, label=None) -> torch.Tensor:
         how = self.config.encoder
         sc = W.encoder if how == "separate" else W.cell
         in_candidate = how != "separate" and self.config.skel_context_in_candidate
@@ -196,12 +207,13 @@ class FastSCRNN(SCRNN):
             ga_fixed = nnf.linear(uniform_context(F, self.config.skel_context_norm), sc.W_a)
         W_state = SharedWeight(sc.W_state if attend else sc.W_state[: 2 * self.H])
         W_ch = SharedWeight(sc.W_ch)
+        W_a = SharedWeight(sc.W_a) if attend else None
         for t in range(F.shape[1] - 1):
             gq = W_state(h)
             ga = ga_fixed
             if attend:
-                _, h_a = self._attention(gq[:, 2 * self.H :], keys, F)
-                ga = nnf.linear(h_a, sc.W_a)
+                _, h_a = self._attention(gq[:, 2 * self.H :], keys2, F, W.w_e2)
+                ga = W_a(h_a)
             h = gru_step(self.H, in_candidate, gx_all[t], h, gq[:, : 2 * self.H], ga, W_ch)
         return h
 
@@ -216,8 +228,9 @@ class FastSCRNN(SCRNN):
         sp, sc = W.spatial, W.cell
         record = AttentionRecord() if return_attention else None
         sa = self.skeleton_attention
-        keys = nnf.linear(F, sa.U_ef) + sa.b_e if self.attends else None  # [B, T, a_e]
-        h = self._encode(F, keys, W, label)
+        # doubled, as _attention takes them: 2 (U_ef F + b_e), [B, T, a_e]
+        keys2 = nnf.linear(F, 2 * sa.U_ef, 2 * sa.b_e) if self.attends else None
+        h = self._encode(F, keys2, W, label)
         W_x, b_x = input_terms(sc, label, d)  # the label's terms: a bias per sequence
 
         # Terms that do not change while decoding, computed once per sequence.
@@ -247,14 +260,15 @@ class FastSCRNN(SCRNN):
         readout = self.readout_matrix.to(F.dtype)  # [K, S], cast once, not per frame
         W_state = SharedWeight(sc.W_state)
         W_ch = SharedWeight(sc.W_ch)
+        W_a = SharedWeight(sc.W_a) if self.skel_context and self.attends else None
         for n in range(horizon):
             # 1. skeleton attention with the query h_{n-1} (Eq. 5-7)
             gq = W_state(h)
             alpha_skel = None
             if self.attends:
-                alpha_skel, h_a = self._attention(gq[:, 2 * H :], keys, F)
+                alpha_skel, h_a = self._attention(gq[:, 2 * H :], keys2, F, W.w_e2)
             # 2. SA-GRU (Eq. 8-11)
-            ga = nnf.linear(h_a, sc.W_a) if self.skel_context and self.attends else ga_fixed
+            ga = W_a(h_a) if W_a is not None else ga_fixed
             gx = nnf.linear(x_prev, W_x, b_x) if label is None else nnf.linear(x_prev, W_x) + b_x
             h = gru_step(H, c.skel_context_in_candidate, gx, h, gq[:, : 2 * H], ga, W_ch)
             # 3. pose read-out, 4. feature map (Eq. 12)

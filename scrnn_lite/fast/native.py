@@ -1,4 +1,5 @@
-"""The spatial GRU's walk in C, for predicting on the CPU.
+"""The spatial GRU's walk in C, for predicting on the CPU (and the build that
+:mod:`.native_train` also uses, for training).
 
 Predicting one sequence 1 s ahead takes 25 walks of 33 steps: 825 dependent steps whose
 matrices are small ([3(T+1)] x [3(T+1), 6(T+1)]). In eager PyTorch each step costs
@@ -11,12 +12,13 @@ It is built on first use with the system's C compiler (``$CC``, else ``cc``) int
 user's cache folder (``$SCRNN_CACHE/native``, see :func:`data_tools.cache.cache_dir`; a
 temporary folder of the user's when the cache is off or cannot be written) and reused
 after that; building takes well under a second. Without a compiler, or with
-``SCRNN_NATIVE=off``, everything runs in PyTorch and only prediction is slower:
-:func:`status` says which, and ``scrnn bench`` prints it.
+``SCRNN_NATIVE=off``, everything runs in PyTorch and only training and prediction are
+slower: :func:`status` says which, and ``scrnn bench`` prints it.
 
 Used only where it is the faster path: no autograd, CPU tensors of float32 or float64,
 and batches small enough that ``B n^2 <= MAX_WORK`` (n = the walk's state size; beyond
-that PyTorch's batched matmuls win).
+that PyTorch's batched matmuls win). Training goes through :mod:`.native_train`, whose
+products run on PyTorch's BLAS instead.
 """
 
 from __future__ import annotations
@@ -38,7 +40,7 @@ import torch
 from data_tools.cache import cache_dir
 
 SOURCE_DIR = Path(__file__).with_name("csrc")
-SOURCES = ("walk.c", "walk_impl.h")
+SOURCES = ("walk.c", "walk_impl.h", "train_impl.h")
 # tuned for this CPU, else portable (a compiler without -march=native)
 FLAG_SETS = (("-O3", "-march=native", "-shared", "-fPIC"), ("-O3", "-shared", "-fPIC"))
 # The C walk runs one sequence at a time on one thread, its time about B n^2; PyTorch's

@@ -4,7 +4,7 @@ and gradients against the reference model), with the work done in a different or
 1. :class:`FlatWalk`: the spatial GRU's walk (Eq. 17-20, "flatten" reading, shared
 weights) with a hand-written backward pass.
 2. :class:`SharedWeight` (with :class:`DeferredWeight`): a weight shared by every step of a
-recurrence (the SA-GRU's ``W_zh, W_rh, U_eh`` and ``W_ch``) whose gradient is computed
+recurrence (the SA-GRU's ``W_zh, W_rh, U_eh``, ``W_ch`` and ``W_a``) whose gradient is computed
 once, after the backward pass has gone through all steps.
 
 Why 1. The walk is sequential (33 steps per predicted frame) and its matmuls are small
@@ -20,13 +20,25 @@ With ``a_s = pre_zr[k_s] + Q_{s-1} W_q`` and ``Z, R = sigma(a_s)``,
     dZ = g (C - Q_{s-1}),  dC = g Z,  dc = dC (1 - C^2),  d(RQ) = dc W_c^T,
     dR = d(RQ) Q_{s-1},    da = [dZ, dR] sigma'(a),
     dQ_{s-1} = g (1 - Z) + d(RQ) R + da W_q^T  (+ the output gradient of step s-1).
+
+``C`` is computed as ``2 sigmoid(2 c) - 1`` (:func:`tanh_of_addmm`): the same number, at a
+third of the cost of PyTorch's CPU ``tanh`` at this size.
 """
 
 from __future__ import annotations
 
 import torch
 
-from . import native
+from . import native, native_train
+
+
+def tanh_of_addmm(c_in, X, W, minus_one, out=None):
+    """``tanh(c_in + X W)`` as ``2 sigmoid(2 c_in + 2 X W) - 1``: the doubling is the
+    matmul's own ``alpha`` and ``beta``, the rest one in-place ``add`` (``minus_one``, a
+    0-d tensor: a Python -1 costs a conversion per call). PyTorch's CPU ``tanh`` costs
+    several times its ``sigmoid`` (29 against 6 us on [32, 153])."""
+    s = torch.sigmoid(torch.addmm(c_in, X, W, beta=2, alpha=2), out=out)
+    return torch.add(minus_one, s, alpha=2, out=s)
 
 
 class FlatWalk(torch.autograd.Function):
@@ -39,6 +51,17 @@ class FlatWalk(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, pre_zr, pre_c, Q0, W_q, W_c, order):
+        ctx.K = pre_zr.shape[1]
+        ctx.native = native_train.usable(pre_zr, pre_c, Q0, W_q, W_c)
+        run = native_train.forward if ctx.native else FlatWalk._forward_loop
+        states, ZR, C = run(pre_zr, pre_c, Q0, W_q, W_c, order)
+        ctx.save_for_backward(Q0, W_q, W_c, order, states, ZR, C)
+        return states
+
+    @staticmethod
+    def _forward_loop(pre_zr, pre_c, Q0, W_q, W_c, order):
+        """The forward pass in PyTorch: every state [S, B, n], and ``ZR = sigma(a_s)``
+        [S, B, 2n] and ``C`` [S, B, n] for the backward pass."""
         S, (B, n) = order.shape[0], Q0.shape
         zr_pre = pre_zr.index_select(1, order).transpose(0, 1)  # [S, B, 2n]
         c_pre = pre_c.index_select(1, order).transpose(0, 1)  # [S, B, n]
@@ -48,20 +71,36 @@ class FlatWalk(torch.autograd.Function):
         # per-step views made once (indexing inside the loop costs an operation each time)
         steps = zip(zr_pre.unbind(0), c_pre.unbind(0), ZR.unbind(0), ZR[..., :n].unbind(0),
                     ZR[..., n:].unbind(0), C.unbind(0), states.unbind(0))  # fmt: skip
-        Q = Q0
+        Q, minus_one = Q0, Q0.new_tensor(-1.0)
         for a, c_in, zr, Z, R, c, q in steps:
             torch.sigmoid(torch.addmm(a, Q, W_q), out=zr)
-            torch.tanh(torch.addmm(c_in, R * Q, W_c), out=c)
+            tanh_of_addmm(c_in, R * Q, W_c, minus_one, out=c)
             Q = torch.lerp(Q, c, Z, out=q)  # (1 - Z) * Q + Z * C
-        ctx.save_for_backward(Q0, W_q, W_c, order, states, ZR, C)
-        ctx.K = pre_zr.shape[1]
-        return states
+        return states, ZR, C
 
     @staticmethod
     def backward(ctx, g_states):
         Q0, W_q, W_c, order, states, ZR, C = ctx.saved_tensors
         S, B, n = states.shape
         prev = torch.cat([Q0[None], states[:-1]])  # Q_{s-1} for every step, [S, B, n]
+        if ctx.native:  # the sequential part in C
+            d_a, d_c, g = native_train.backward(Q0, W_q, W_c, states, ZR, C, g_states)
+        else:
+            d_a, d_c, g = FlatWalk._state_chain(Q0, W_q, W_c, prev, ZR, C, g_states)
+        R = ZR[..., n:]
+        RQ = R * prev
+        d_Wq = prev.reshape(S * B, n).T @ d_a.reshape(S * B, 2 * n)
+        d_Wc = RQ.reshape(S * B, n).T @ d_c.reshape(S * B, n)
+        K = ctx.K
+        d_pre_zr = g.new_zeros(K, B, 2 * n).index_add_(0, order, d_a).transpose(0, 1)
+        d_pre_c = g.new_zeros(K, B, n).index_add_(0, order, d_c).transpose(0, 1)
+        return d_pre_zr, d_pre_c, g, d_Wq, d_Wc, None
+
+    @staticmethod
+    def _state_chain(Q0, W_q, W_c, prev, ZR, C, g_states):
+        """The sequential part of the backward pass in PyTorch: ``d_a`` [S, B, 2n], ``d_c``
+        [S, B, n] and the gradient of ``Q0``."""
+        n = Q0.shape[1]
         Z, R = ZR[..., :n], ZR[..., n:]
         dsig = ZR * (1 - ZR)  # sigma'(a_s)
         # everything that does not depend on the incoming gradient, for all steps at once
@@ -83,13 +122,7 @@ class FlatWalk(torch.autograd.Function):
             torch.mul(g, dz_g, out=da_z)
             torch.mul(dRQ, dr_dRQ, out=da_r)
             g = torch.addmm(torch.addcmul(g * carry_s, dRQ, R_s), da, W_qT)
-        RQ = R * prev
-        d_Wq = prev.reshape(S * B, n).T @ d_a.reshape(S * B, 2 * n)
-        d_Wc = RQ.reshape(S * B, n).T @ d_c.reshape(S * B, n)
-        K = ctx.K
-        d_pre_zr = g.new_zeros(K, B, 2 * n).index_add_(0, order, d_a).transpose(0, 1)
-        d_pre_c = g.new_zeros(K, B, n).index_add_(0, order, d_c).transpose(0, 1)
-        return d_pre_zr, d_pre_c, g, d_Wq, d_Wc, None
+        return d_a, d_c, g
 
 
 def flat_walk(pre_zr, pre_c, Q0, W_q, W_c, order: torch.Tensor) -> torch.Tensor:
@@ -106,11 +139,11 @@ def flat_walk(pre_zr, pre_c, Q0, W_q, W_c, order: torch.Tensor) -> torch.Tensor:
     n = Q0.shape[1]
     zr_pre = pre_zr.index_select(1, order).unbind(1)  # S x [B, 2n]
     c_pre = pre_c.index_select(1, order).unbind(1)  # S x [B, n]
-    states, Q = [], Q0
+    states, Q, minus_one = [], Q0, Q0.new_tensor(-1.0)
     for a, c in zip(zr_pre, c_pre):
         zr = torch.sigmoid(torch.addmm(a, Q, W_q))
         Z, R = zr[:, :n], zr[:, n:]
-        Q = torch.lerp(Q, torch.tanh(torch.addmm(c, R * Q, W_c)), Z)
+        Q = torch.lerp(Q, tanh_of_addmm(c, R * Q, W_c, minus_one), Z)
         states.append(Q)
     return torch.stack(states)
 
