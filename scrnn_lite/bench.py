@@ -157,10 +157,21 @@ def latency_fn(model, cfg: BenchConfig, device):
 
 
 def count_flops(step: Callable[[], None]) -> int:
+    """The FLOPs of one call of ``step``, counted by PyTorch's operators. The C walk's
+    products (:mod:`scrnn_lite.fast.native_train`) are not PyTorch operators, so the count
+    runs the PyTorch walk, which does the same products."""
     from torch.utils.flop_counter import FlopCounterMode
 
-    with FlopCounterMode(display=False) as counter:
-        step()
+    before = os.environ.get("SCRNN_NATIVE")
+    os.environ["SCRNN_NATIVE"] = "off"
+    try:
+        with FlopCounterMode(display=False) as counter:
+            step()
+    finally:
+        if before is None:
+            del os.environ["SCRNN_NATIVE"]
+        else:
+            os.environ["SCRNN_NATIVE"] = before
     return int(counter.get_total_flops())
 
 

@@ -55,6 +55,35 @@ def test_flop_count_of_a_known_matmul():
     assert bench.count_flops(lambda: (a @ w).sum().backward()) == 2 * (2 * 4 * 5 * 6)
 
 
+def test_flops_of_an_scrnn_step_count_the_c_walks_products(monkeypatch):
+    """The C training walk's products are no PyTorch operators: counted on the PyTorch walk,
+    which does the same products, whether or not the C walk is switched on."""
+    import os
+
+    import torch
+    from torch.utils.flop_counter import FlopCounterMode
+
+    from scrnn_lite.config import model_config
+    from scrnn_lite.fast import native_train
+    from scrnn_lite.registry import build_model
+
+    cfg = bench.BenchConfig("tiny", 8, 4, 8, 2)
+    torch.manual_seed(0)
+    model = build_model(model_config("scrnn", hidden_size=8, n_observed=8)).train()
+    step = bench.training_step_fn(model, bench.make_batch(cfg, 4, "cpu"), cfg)
+    monkeypatch.delenv("SCRNN_NATIVE", raising=False)
+    counted = bench.count_flops(step)
+    assert "SCRNN_NATIVE" not in os.environ  # put back as it was
+    monkeypatch.setenv("SCRNN_NATIVE", "off")
+    assert bench.count_flops(step) == counted
+    assert os.environ["SCRNN_NATIVE"] == "off"
+    monkeypatch.delenv("SCRNN_NATIVE")
+    if native_train.status().startswith("on"):
+        with FlopCounterMode(display=False) as plain:
+            step()
+        assert plain.get_total_flops() < counted  # what the count would miss
+
+
 def test_unknown_config_is_named():
     from scrnn_lite.errors import ConfigError
 
