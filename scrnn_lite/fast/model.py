@@ -39,7 +39,7 @@ from ..config import ModelConfig
 from ..errors import ConfigError
 from ..predictor import AttentionRecord, drift, next_input
 from ..scrnn import SCRNN, PoseReadout
-from . import native_encoder, spatial
+from . import spatial
 from .walk import SharedWeight
 
 
@@ -197,18 +197,11 @@ class FastSCRNN(SCRNN):
         with_context = how == "tied_context" and self.skel_context
         attend = with_context and self.attends
         h = F.new_zeros(F.shape[0], self.H)
+        # hoisted out of the loop; unbind: one view per step, whose backward stacks the
+        # gradients once instead of filling a zero tensor per step
         W_x, b_x = input_terms(sc, label, self.d)
-        # the frames' input terms [B, T-1, 3H], hoisted out of the loop
-        gx = (nnf.linear(F[:, :-1], W_x, b_x) if label is None
-              else nnf.linear(F[:, :-1], W_x) + b_x[:, None])  # fmt: skip
-        if attend and native_encoder.usable(gx, keys2, F, sc.W_state, sc.W_a, sc.W_ch):
-            scale = 1 / F.shape[1] if self.config.skel_context_norm == "mean_T" else 1.0
-            inv_tau = 1 / self.config.tau_skel
-            args = (gx, keys2, F, sc.W_state, sc.W_a, sc.W_ch, W.w_e2, inv_tau, scale)
-            return native_encoder.Encoder.apply(*args)  # all steps in C
-        # unbind: one view per step, whose backward stacks the gradients once instead of
-        # filling a zero tensor per step
-        gx_all = gx.unbind(1)
+        gx_all = (nnf.linear(F[:, :-1], W_x, b_x) if label is None
+                  else nnf.linear(F[:, :-1], W_x) + b_x[:, None]).unbind(1)  # fmt: skip
         ga_fixed = None
         if with_context and not attend:  # "w/o skeleton attention": h_a is the plain mean
             ga_fixed = nnf.linear(uniform_context(F, self.config.skel_context_norm), sc.W_a)
