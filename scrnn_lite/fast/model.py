@@ -13,8 +13,9 @@ What is done differently, and why:
   computed once per sequence; the state terms and the attention query share one matmul;
 - weights used by every step of a recurrence get their gradient once per backward pass
   (:class:`~scrnn_lite.fast.walk.SharedWeight`), and the spatial GRU's walk has a
-  hand-written backward (:class:`~scrnn_lite.fast.walk.FlatWalk`), in C for a few
-  sequences at prediction (:mod:`scrnn_lite.fast.native`);
+  hand-written backward (:class:`~scrnn_lite.fast.walk.FlatWalk`), in C in training
+  (:mod:`scrnn_lite.fast.native_train`) and for a few sequences at prediction
+  (:mod:`scrnn_lite.fast.native`);
 - under a column-wise reading only the last column of the spatial GRU is computed: the
   others never reach the output (reading notes, item 8);
 - ``tanh`` is computed as ``2 sigmoid(2u) - 1`` where it is dear: in the skeleton

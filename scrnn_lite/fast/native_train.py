@@ -49,7 +49,7 @@ def _gemm_pointers() -> tuple[dict, str]:
             if hasattr(handle, symbol):
                 found[dtype] = ctypes.cast(getattr(handle, symbol), ctypes.c_void_p).value
         if found:
-            return found, f"{name}"
+            return found, name
         return {}, f"off: {name} exports no sgemm_ or dgemm_"
     return {}, "off: PyTorch's CPU library was not found"
 

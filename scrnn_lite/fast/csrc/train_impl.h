@@ -1,9 +1,9 @@
 /* The spatial GRU's walk for training (Eq. 17-20, the shared "flatten" reading): one call
  * runs the forward pass of a whole walk, one call the backward pass of its state chain.
- * Included by walk.c with REAL, EXP_POLY, SIGMOID, TANH, FORWARD and BACKWARD defined.
+ * Included by walk.c with REAL, SIGMOID, TANH, FORWARD and BACKWARD defined.
  *
  * The products go to the BLAS that PyTorch itself uses (``gemm``, a Fortran ?gemm_ that
- * scrnn_lite/fast/native.py finds in PyTorch's library), so they cost what torch.addmm costs;
+ * scrnn_lite/fast/native_train.py finds in PyTorch's library), so they cost what torch.addmm costs;
  * what this saves is the operator calls around them: six a step forward and eight backward
  * in PyTorch, each a dispatch and a pass over memory, here one fused loop each.
  *
