@@ -11,6 +11,9 @@ What is done differently, and why:
 - the input terms of the encoder frames, the skeleton-attention keys ``U_ef F + b_e``,
   the observed columns' terms of the spatial GRU and the time sums of the joints are
   computed once per sequence; the state terms and the attention query share one matmul;
+- the encoder's steps (the tied SA-GRU with its skeleton attention) run in C on
+  PyTorch's BLAS, one call forward and one backward (:mod:`scrnn_lite.fast.native_encoder`),
+  where a compiler is there; else in PyTorch, step by step;
 - weights used by every step of a recurrence get their gradient once per backward pass
   (:class:`~scrnn_lite.fast.walk.SharedWeight`), and the spatial GRU's walk has a
   hand-written backward (:class:`~scrnn_lite.fast.walk.FlatWalk`), in C in training
@@ -40,7 +43,7 @@ from ..config import ModelConfig
 from ..errors import ConfigError
 from ..predictor import AttentionRecord, drift, next_input
 from ..scrnn import SCRNN, PoseReadout
-from . import spatial
+from . import native_encoder, spatial
 from .walk import SharedWeight
 
 
@@ -198,11 +201,18 @@ class FastSCRNN(SCRNN):
         with_context = how == "tied_context" and self.skel_context
         attend = with_context and self.attends
         h = F.new_zeros(F.shape[0], self.H)
-        # hoisted out of the loop; unbind: one view per step, whose backward stacks the
-        # gradients once instead of filling a zero tensor per step
         W_x, b_x = input_terms(sc, label, self.d)
-        gx_all = (nnf.linear(F[:, :-1], W_x, b_x) if label is None
-                  else nnf.linear(F[:, :-1], W_x) + b_x[:, None]).unbind(1)  # fmt: skip
+        # the frames' input terms [B, T-1, 3H], hoisted out of the loop
+        gx = (nnf.linear(F[:, :-1], W_x, b_x) if label is None
+              else nnf.linear(F[:, :-1], W_x) + b_x[:, None])  # fmt: skip
+        if attend and native_encoder.usable(gx, keys2, F, sc.W_state, sc.W_a, sc.W_ch):
+            scale = 1 / F.shape[1] if self.config.skel_context_norm == "mean_T" else 1.0
+            inv_tau = 1 / self.config.tau_skel
+            args = (gx, keys2, F, sc.W_state, sc.W_a, sc.W_ch, W.w_e2, inv_tau, scale)
+            return native_encoder.Encoder.apply(*args)  # all steps in C
+        # unbind: one view per step, whose backward stacks the gradients once instead of
+        # filling a zero tensor per step
+        gx_all = gx.unbind(1)
         ga_fixed = None
         if with_context and not attend:  # "w/o skeleton attention": h_a is the plain mean
             ga_fixed = nnf.linear(uniform_context(F, self.config.skel_context_norm), sc.W_a)

@@ -40,7 +40,7 @@ import torch
 from data_tools.cache import cache_dir
 
 SOURCE_DIR = Path(__file__).with_name("csrc")
-SOURCES = ("walk.c", "walk_impl.h", "train_impl.h")
+SOURCES = ("walk.c", "walk_impl.h", "train_impl.h", "encoder_impl.h")
 # tuned for this CPU, else portable (a compiler without -march=native)
 FLAG_SETS = (("-O3", "-march=native", "-shared", "-fPIC"), ("-O3", "-shared", "-fPIC"))
 # The C walk runs one sequence at a time on one thread, its time about B n^2; PyTorch's

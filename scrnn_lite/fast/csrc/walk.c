@@ -1,6 +1,7 @@
 /* The spatial GRU's walk in C (scrnn_lite/fast/native.py builds and loads it): the same
  * Eq. 17-20 as scrnn_lite.fast.walk.flat_walk, in float and double; for inference on its
- * own (walk_impl.h), for training on PyTorch's BLAS (train_impl.h). */
+ * own (walk_impl.h), for training on PyTorch's BLAS (train_impl.h); and the encoder's
+ * SA-GRU on the same BLAS (encoder_impl.h). */
 #include <math.h>
 #include <stdint.h>
 #include <string.h>
@@ -71,6 +72,13 @@ static inline float exp_poly_f32(float x)
 #define FORWARD scrnn_train_forward_f32
 #define BACKWARD scrnn_train_backward_f32
 #include "train_impl.h"
+#define EXP_POLY exp_poly_f32
+#define ENC_FORWARD scrnn_encoder_forward_f32
+#define ENC_BACKWARD scrnn_encoder_backward_f32
+#include "encoder_impl.h"
+#undef EXP_POLY
+#undef ENC_FORWARD
+#undef ENC_BACKWARD
 #undef REAL
 #undef EXP
 #undef WALK
@@ -88,3 +96,7 @@ static inline float exp_poly_f32(float x)
 #define FORWARD scrnn_train_forward_f64
 #define BACKWARD scrnn_train_backward_f64
 #include "train_impl.h"
+#define EXP_POLY exp_poly_f64
+#define ENC_FORWARD scrnn_encoder_forward_f64
+#define ENC_BACKWARD scrnn_encoder_backward_f64
+#include "encoder_impl.h"
