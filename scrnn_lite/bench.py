@@ -320,7 +320,8 @@ def environment(device) -> dict:
         "device": str(device),
         "threads": torch.get_num_threads(),
         "native_walk": native.status(),  # the C walk used when predicting (scrnn_lite.fast.native)
-        "native_training_walk": native_train.status(),  # and when training (.native_train)
+        # and when training (.native_train), the encoder too (.native_encoder)
+        "native_training_walk": native_train.status(),
     }
     if device.type == "cuda":
         env["gpu"] = torch.cuda.get_device_name(device)

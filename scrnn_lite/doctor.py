@@ -321,8 +321,8 @@ def check_compiler() -> Check:
         from scrnn_lite.fast import native_train
 
         training = native_train.status()
-        return Check("compiler", "ok", f"fast walk {status}; in training {training}",
-                     required=False)  # fmt: skip
+        summary = f"fast walk {status}; in training (the walk and the encoder) {training}"
+        return Check("compiler", "ok", summary, required=False)
     if not native.enabled():
         fix = "Unset SCRNN_NATIVE to use it (optional)."
     else:

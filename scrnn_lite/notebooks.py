@@ -15,6 +15,9 @@ of this Python (nbclient) in the notebook's folder and stores the outputs, with 
 timing metadata. The stored outputs are those of the synthetic data: ``SCRNN_DATA`` is
 removed from the kernel's environment, and widgets get ids in the order they were made,
 so that a notebook whose outputs did not change is written byte for byte as before.
+A kernel that dies is reported with the cell it ran, how it ended (a signal, an exit
+status) and what it last said (after a fatal signal, the Python stack of the thread that
+took it), and the notebook is left as it was.
 The tests (nbval) run every notebook the same
 way and compare its outputs with the stored ones, so a notebook whose code changed
 without regenerating fails them.
@@ -26,8 +29,10 @@ import ast
 import json
 import os
 import re
+import signal
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Iterable
 from pathlib import Path
@@ -235,13 +240,62 @@ def kernel_environment() -> dict[str, str]:
     return env
 
 
+class KernelDied(RuntimeError):
+    """The kernel process ended while it ran a cell: ``cell_index`` is that cell,
+    ``status`` how it ended (``"killed by SIGSEGV"``, ``"exit status 1"``) and
+    ``last_words`` what it last said: after a fatal signal, the Python stack of the thread
+    that took it (the kernel runs :mod:`faulthandler`), else the end of its stderr."""
+
+    def __init__(self, cell_index: int | None, status: str, last_words: str):
+        self.cell_index, self.status, self.last_words = cell_index, status, last_words
+        where = f"cell {cell_index}" if cell_index is not None else "starting"
+        said = f"; its last words:\n{last_words}" if last_words else "; it wrote nothing"
+        super().__init__(f"the kernel died in {where} ({status}){said}")
+
+
+# what every kernel of this Python writes when it starts: no clue to why one died
+_KERNEL_NOTICES = ("Kernel is running over TCP without encryption",)
+
+
+def _how_it_ended(km) -> str:
+    code = getattr(getattr(km.provisioner, "process", None), "poll", lambda: None)()
+    if code is None:
+        return "exit status unknown"
+    if code < 0:
+        try:
+            return f"killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"killed by signal {-code}"
+    return f"exit status {code}"
+
+
+def _last_words(dump: Path, log, lines: int = 30) -> str:
+    """What a dead kernel last said: of a fatal signal's dump (every thread's stack), its
+    first line and the stack of the thread that took the signal; else the end of its
+    stderr."""
+    said = dump.read_text(errors="replace").splitlines() if dump.exists() else []
+    current = next((i for i, line in enumerate(said) if line.startswith("Current thread")), None)
+    if said and current is not None:
+        stack = [said[current]]
+        for line in said[current + 1 :]:
+            if not line.startswith("  "):
+                break
+            stack.append(line)
+        return "\n".join([said[0], *stack][:lines])
+    log.seek(0)
+    said = [line for line in [*said, *log.read().splitlines()]
+            if line.strip() and not any(n in line for n in _KERNEL_NOTICES)]  # fmt: skip
+    return "\n".join(said[-lines:])
+
+
 def execute(nb, folder: str | os.PathLike, *, timeout: int = CELL_TIMEOUT_S):
     """Run notebook ``nb`` (nbformat, changed in place) top to bottom on a fresh kernel
     whose working folder is ``folder``. A cell that raises stops it with
-    ``nbclient.exceptions.CellExecutionError``, its ``cell_index`` the failing cell's.
-    Returns ``nb``."""
+    ``nbclient.exceptions.CellExecutionError``, its ``cell_index`` the failing cell's; a
+    kernel that dies stops it with :class:`KernelDied`, which says how and what the
+    kernel last wrote. Returns ``nb``."""
     from nbclient import NotebookClient
-    from nbclient.exceptions import CellExecutionError
+    from nbclient.exceptions import CellExecutionError, DeadKernelError
 
     km = _kernel_manager()
     client = NotebookClient(
@@ -253,14 +307,26 @@ def execute(nb, folder: str | os.PathLike, *, timeout: int = CELL_TIMEOUT_S):
     )
     started: list[int] = []
     client.on_cell_execute = lambda cell, cell_index: started.append(cell_index)
-    try:
-        # the kernel process's own log (a transport notice at start) is no output of it
-        client.execute(env=kernel_environment(), stderr=subprocess.DEVNULL)
-    except CellExecutionError as e:
-        e.cell_index = started[-1] if started else None  # the cell that failed
-        raise
-    finally:
-        _shut_down(km)
+    # The kernel's stderr is no output of the notebook, but it is kept: when a kernel
+    # dies, its last lines are the one clue to why. A fatal signal's Python stack goes to
+    # a file of its own, named to the kernel before any cell runs: the kernel forwards
+    # what is written to its stderr descriptor through a thread that dies with it.
+    with tempfile.TemporaryDirectory(prefix="scrnn-kernel-") as logs:
+        dump = Path(logs) / "fatal.txt"
+        client.extra_arguments = [
+            f"--IPKernelApp.exec_lines=__import__('faulthandler').enable(open({str(dump)!r}, 'w'))"
+        ]
+        with open(Path(logs) / "stderr.txt", "w+", encoding="utf-8", errors="replace") as log:
+            try:
+                client.execute(env=kernel_environment(), stderr=log)
+            except CellExecutionError as e:
+                e.cell_index = started[-1] if started else None  # the cell that failed
+                raise
+            except DeadKernelError:
+                cell = started[-1] if started else None
+                raise KernelDied(cell, _how_it_ended(km), _last_words(dump, log)) from None
+            finally:
+                _shut_down(km)
     return nb
 
 
@@ -381,6 +447,8 @@ def regenerate(paths: Iterable[str | os.PathLike], *, progress: bool = True) -> 
             execute(nb, path.parent)
         except CellExecutionError as e:
             raise _cell_failed(path, e) from None
+        except KernelDied as e:
+            raise ConfigError(f"{path}: {e}; the notebook is left as it was") from None
         seconds.append(time.perf_counter() - start)
         write_text(path, notebook_text(stable_widget_ids(merged_streams(nb))))
         if progress:

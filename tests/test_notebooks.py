@@ -542,3 +542,37 @@ def test_executing_a_notebook_leaves_no_kernel_running(tmp_path):
     notebooks.execute(nb, tmp_path)
     assert nb.cells[0].outputs[0]["text"] == "42\n"
     assert _own_kernels() <= before
+
+
+def test_a_kernel_that_dies_is_reported_with_its_cell_its_signal_and_its_last_words(tmp_path):
+    nb = tiny_notebook("x = 1", "import faulthandler\nfaulthandler._sigsegv()", "print(x)")
+    with pytest.raises(notebooks.KernelDied) as caught:
+        notebooks.execute(nb, tmp_path)
+    died = caught.value
+    assert (died.cell_index, died.status) == (1, "killed by SIGSEGV")
+    # the kernel runs faulthandler: the Python stack of the thread that took the signal
+    first, current, *stack = died.last_words.splitlines()
+    assert first == "Fatal Python error: Segmentation fault"
+    assert current.startswith("Current thread") and stack  # the thread that took the signal
+    assert stack[0].endswith(", line 2 in <module>")  # the cell's line, innermost first
+    assert "Kernel is running over TCP" not in died.last_words  # the start-up notice
+    assert str(died).startswith("the kernel died in cell 1 (killed by SIGSEGV); its last words:")
+
+
+def test_a_kernel_that_exits_is_reported_with_its_exit_status(tmp_path):
+    nb = tiny_notebook("import os\nos._exit(3)")
+    with pytest.raises(notebooks.KernelDied) as caught:
+        notebooks.execute(nb, tmp_path)
+    assert (caught.value.cell_index, caught.value.status) == (0, "exit status 3")
+    assert str(caught.value) == "the kernel died in cell 0 (exit status 3); it wrote nothing"
+
+
+def test_regenerate_names_the_notebook_and_cell_whose_kernel_died(tmp_path, capsys):
+    path = tmp_path / "01_dies.ipynb"
+    nbformat.write(tiny_notebook("print(1)", "import os\nos._exit(5)"), path)
+    before = path.read_bytes()
+    assert main(["notebooks", "regenerate", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err == (f"scrnn notebooks: error: {path}: the kernel died in cell 1 (exit status 5); "
+                   "it wrote nothing; the notebook is left as it was\n")  # fmt: skip
+    assert path.read_bytes() == before
