@@ -30,6 +30,7 @@ import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from unittest import mock
 
 import numpy as np
 import torch
@@ -162,16 +163,9 @@ def count_flops(step: Callable[[], None]) -> int:
     runs the PyTorch walk, which does the same products."""
     from torch.utils.flop_counter import FlopCounterMode
 
-    before = os.environ.get("SCRNN_NATIVE")
-    os.environ["SCRNN_NATIVE"] = "off"
-    try:
+    with mock.patch.dict(os.environ, {"SCRNN_NATIVE": "off"}):
         with FlopCounterMode(display=False) as counter:
             step()
-    finally:
-        if before is None:
-            del os.environ["SCRNN_NATIVE"]
-        else:
-            os.environ["SCRNN_NATIVE"] = before
     return int(counter.get_total_flops())
 
 

@@ -258,7 +258,8 @@ _KERNEL_NOTICES = ("Kernel is running over TCP without encryption",)
 
 
 def _how_it_ended(km) -> str:
-    code = getattr(getattr(km.provisioner, "process", None), "poll", lambda: None)()
+    process = getattr(km.provisioner, "process", None)  # the kernel's Popen
+    code = process.poll() if process is not None else None
     if code is None:
         return "exit status unknown"
     if code < 0:

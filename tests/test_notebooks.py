@@ -553,7 +553,7 @@ def test_a_kernel_that_dies_is_reported_with_its_cell_its_signal_and_its_last_wo
     # the kernel runs faulthandler: the Python stack of the thread that took the signal
     first, current, *stack = died.last_words.splitlines()
     assert first == "Fatal Python error: Segmentation fault"
-    assert current.startswith("Current thread") and stack  # the thread that took the signal
+    assert current.startswith("Current thread") and stack
     assert stack[0].endswith(", line 2 in <module>")  # the cell's line, innermost first
     assert "Kernel is running over TCP" not in died.last_words  # the start-up notice
     assert str(died).startswith("the kernel died in cell 1 (killed by SIGSEGV); its last words:")

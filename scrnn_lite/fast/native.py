@@ -150,6 +150,11 @@ def _load(compiler: str, *settings: str | None) -> tuple[ctypes.CDLL | None, str
     return lib, f"on: C walk built by `{compiler}`"
 
 
+def pointer(t: torch.Tensor) -> ctypes.c_void_p:
+    """The address of ``t``'s data, as the C functions take it."""
+    return ctypes.c_void_p(t.data_ptr())
+
+
 def library() -> ctypes.CDLL | None:
     """The compiled walk, or None where it is disabled or cannot be built."""
     return _library_and_status()[0]
@@ -212,7 +217,6 @@ def walk(pre_zr, pre_c, Q0, W_q, W_c, order: torch.Tensor) -> torch.Tensor:
     work = Q0.new_empty(3 * n)
     states = Q0.new_empty(S, B, n)
     fn = getattr(library(), _FUNCTIONS[Q0.dtype])
-    ptr = [ctypes.c_void_p(t.data_ptr()) for t in (steps, *args, work, states)]
-    if fn(B, K, n, S, *ptr) != 0:
+    if fn(B, K, n, S, *map(pointer, (steps, *args, work, states))) != 0:
         raise IndexError(f"joint order visits joints outside 0..{K - 1}")
     return states

@@ -45,10 +45,6 @@ def usable(*tensors: torch.Tensor) -> bool:
     return native_train.usable(*tensors)
 
 
-def _ptr(t: torch.Tensor) -> ctypes.c_void_p:
-    return ctypes.c_void_p(t.data_ptr())
-
-
 class Encoder(torch.autograd.Function):
     """``h_S = Encoder.apply(gx, keys2, F, W_state, W_a, W_ch, w_e2, inv_tau, scale)``.
 
@@ -71,10 +67,10 @@ class Encoder(torch.autograd.Function):
         alpha, h_a, ZR = new(S, B, T), new(S, B, d), new(S, B, 2 * H)
         Cc, RH, gq, ga = new(S, B, H), new(S, B, H), new(B, 2 * H + A), new(B, G)
         fwd, _ = _functions(native.library())[gx.dtype]
-        _, _, gemm = native_train._routines(gx.dtype)
+        gemm, ptr = native_train.gemm(gx.dtype), native.pointer
         tensors = (gx, keys2, F, W_state, W_a, W_ch, w_e2)
-        fwd(B, S, T, H, A, d, G, inv_tau, scale, int(keep_all), *map(_ptr, tensors), gemm,
-            *map(_ptr, (gq, ga, hs, Sg, alpha, h_a, ZR, Cc, RH)))  # fmt: skip
+        fwd(B, S, T, H, A, d, G, inv_tau, scale, int(keep_all), *map(ptr, tensors), gemm,
+            *map(ptr, (gq, ga, hs, Sg, alpha, h_a, ZR, Cc, RH)))  # fmt: skip
         ctx.save_for_backward(keys2, F, W_state, W_a, W_ch, w_e2, hs, Sg, alpha, h_a, ZR,
                               Cc, RH)  # fmt: skip
         ctx.dims = (B, S, T, H, A, d, G, inv_tau, scale)
@@ -89,10 +85,10 @@ class Encoder(torch.autograd.Function):
         d_gx, d_keys2, d_F, d_w_e2 = new(B, S, 3 * H), new(B, T, A), new(B, T, d), new(A)
         D_gq, D_ga, D_c = new(S, B, 2 * H + A), new(S, B, G), new(S, B, H)
         _, bwd = _functions(native.library())[hs.dtype]
-        _, _, gemm = native_train._routines(hs.dtype)
+        gemm, ptr = native_train.gemm(hs.dtype), native.pointer
         tensors = (keys2, F, W_state, W_a, W_ch, w_e2, hs, Sg, alpha, ZR, Cc, g_h.contiguous())
-        bwd(B, S, T, H, A, d, G, inv_tau, scale, *map(_ptr, tensors), gemm,
-            *map(_ptr, (g, g_next, drh, dha, dal, d_gx, d_keys2, d_F, d_w_e2, D_gq, D_ga,
+        bwd(B, S, T, H, A, d, G, inv_tau, scale, *map(ptr, tensors), gemm,
+            *map(ptr, (g, g_next, drh, dha, dal, d_gx, d_keys2, d_F, d_w_e2, D_gq, D_ga,
                         D_c)))  # fmt: skip
         # the weight gradients: one product over all steps each
         d_W_state = D_gq.reshape(S * B, -1).T @ hs[:-1].reshape(S * B, H)

@@ -67,10 +67,16 @@ def _functions(lib: ctypes.CDLL) -> dict:
     return out
 
 
+def gemm(dtype: torch.dtype) -> ctypes.c_void_p:
+    """PyTorch's ``?gemm_`` for ``dtype``, as the C functions take it; only where
+    :func:`usable`."""
+    return ctypes.c_void_p(_gemm_pointers()[0][dtype])
+
+
 def _routines(dtype: torch.dtype):
     """(forward, backward, gemm address) for ``dtype``; call only where :func:`usable`."""
     fwd, bwd = _functions(native.library())[dtype]
-    return fwd, bwd, ctypes.c_void_p(_gemm_pointers()[0][dtype])
+    return fwd, bwd, gemm(dtype)
 
 
 @functools.cache
@@ -119,10 +125,6 @@ def usable(*tensors: torch.Tensor) -> bool:
     return first.dtype in _trusted(native.library())
 
 
-def _ptr(t: torch.Tensor) -> ctypes.c_void_p:
-    return ctypes.c_void_p(t.data_ptr())
-
-
 def forward(pre_zr, pre_c, Q0, W_q, W_c, order: torch.Tensor):
     """The walk's forward pass: ``states`` [S, B, n], and ``ZR`` [S, B, 2n] and ``C``
     [S, B, n] for :func:`backward`. Shapes as in :class:`~scrnn_lite.fast.walk.FlatWalk`."""
@@ -132,9 +134,10 @@ def forward(pre_zr, pre_c, Q0, W_q, W_c, order: torch.Tensor):
     steps = order.to(device="cpu", dtype=torch.int64).contiguous()
     states, ZR, C = Q0.new_empty(S, B, n), Q0.new_empty(S, B, n2), Q0.new_empty(S, B, n)
     rq = Q0.new_empty(B, n)
-    fn, _, gemm = _routines(Q0.dtype)
+    fn, _, blas = _routines(Q0.dtype)
     tensors = (steps, pre_zr, pre_c, Q0, W_q, W_c)
-    if fn(B, K, n, S, *map(_ptr, tensors), gemm, *map(_ptr, (rq, states, ZR, C))) != 0:
+    ptr = native.pointer
+    if fn(B, K, n, S, *map(ptr, tensors), blas, *map(ptr, (rq, states, ZR, C))) != 0:
         raise IndexError(f"joint order visits joints outside 0..{K - 1}")
     return states, ZR, C
 
@@ -146,7 +149,8 @@ def backward(Q0, W_q, W_c, states, ZR, C, g_states):
     W_q, W_c, g_states = W_q.contiguous(), W_c.contiguous(), g_states.contiguous()
     d_a, d_c = ZR.new_empty(S, B, 2 * n), C.new_empty(S, B, n)
     g, g_next, drq, g_Q0 = (Q0.new_empty(B, n) for _ in range(4))
-    _, fn, gemm = _routines(Q0.dtype)
+    _, fn, blas = _routines(Q0.dtype)
     tensors = (Q0.contiguous(), W_q, W_c, states, ZR, C, g_states)
-    fn(B, n, S, *map(_ptr, tensors), gemm, *map(_ptr, (g, g_next, drq, d_a, d_c, g_Q0)))
+    ptr = native.pointer
+    fn(B, n, S, *map(ptr, tensors), blas, *map(ptr, (g, g_next, drq, d_a, d_c, g_Q0)))
     return d_a, d_c, g_Q0
